@@ -51,7 +51,14 @@ if ! "$py" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)' 2>
 fi
 log "setting up $venv (first use or changed pyproject.toml; takes a few minutes)"
 [ -x "$venv/bin/python" ] || "$py" -m venv "$venv"
-pipq() { "$venv/bin/python" -m pip --disable-pip-version-check -q "$@" 2> >(grep -v "is ignored: it is neither" >&2); }
+pip_log="$venv/bootstrap-pip.log"
+pipq() {
+  if ! "$venv/bin/python" -m pip --disable-pip-version-check -q "$@" >>"$pip_log" 2>&1; then
+    log "pip install $* failed; last lines of $pip_log:"
+    grep -v "is ignored: it is neither" "$pip_log" | tail -25 >&2
+    exit 1
+  fi
+}
 pipq install --upgrade pip wheel setuptools
 # Pin torch first so pip takes the CPU wheel (an unpinned torch pulls a CUDA build of several GB).
 pipq install "torch==2.13.0"

@@ -1,0 +1,135 @@
+"""`ilad-bench eval`: re-evaluate a run's newest checkpoint, optionally with a video."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Any, Literal
+
+import tyro
+
+from ilad_bench.errors import IladBenchError
+
+
+@dataclasses.dataclass
+class EvalConfig:
+    """Evaluate the newest checkpoint of RUN_DIR with the harness's protocol (deterministic
+    actions, the same fixed evaluation seeds as `ilad-bench run`) and print the result as JSON.
+    With --video, also record the first trials as an MP4 (the paper's Fig. 4; needs Vulkan)."""
+
+    run_dir: tyro.conf.Positional[Path]
+    """A run folder: <runs>/<method>[-<variant>]/<category>/seed<k>."""
+    split: Literal["test", "train"] = "test"
+    """Objects to evaluate on: test (unseen) or train."""
+    trials: int | None = None
+    """Trials (default: the run profile's harness.eval_trials)."""
+    video: Path | None = None
+    """Write an MP4 of the first trials here (one environment, rendered by the simulator)."""
+    video_trials: int = 3
+    """Trials recorded in the video."""
+    out: Path | None = None
+    """Also write the result JSON here (atomically)."""
+
+
+class _RecordingEnv:
+    """Wraps a single-env VecEnv and keeps a rendered frame after each reset and step."""
+
+    def __init__(self, env: Any):
+        self.env = env
+        self.frames: list[Any] = []
+        self.num_envs, self.max_episode_steps = env.num_envs, env.max_episode_steps
+        self.single_action_dim = env.single_action_dim
+
+    def _frame(self) -> None:
+        import numpy as np
+
+        img = self.env.render()
+        if hasattr(img, "detach"):
+            img = img.detach().cpu().numpy()
+        img = np.asarray(img)
+        self.frames.append(img[0] if img.ndim == 4 else img)
+
+    def reset(self, seed: Any = None, options: dict | None = None) -> Any:
+        out = self.env.reset(seed=seed, options=options)
+        self._frame()
+        return out
+
+    def step(self, action: Any) -> Any:
+        out = self.env.step(action)
+        self._frame()
+        return out
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def main(argv: list[str]) -> int:
+    """Evaluate and print the result."""
+    from ilad_bench.harness.evaluate import evaluate
+    from ilad_bench.harness.job import SPLIT_SEED_OFFSET, build_config, job_from_run_dir, make_tasks
+    from ilad_bench.harness.store import FileCheckpointStore
+    from ilad_bench.io import atomic_write_json
+
+    cfg = tyro.cli(EvalConfig, args=argv, prog="ilad-bench eval")
+    job = job_from_run_dir(cfg.run_dir)
+    spec, mcfg, _, _ = job.resolve()
+    prof = job.profile
+    h = prof["harness"]
+    found = FileCheckpointStore(cfg.run_dir).load_latest()
+    if found is None:
+        raise IladBenchError(f"{cfg.run_dir} has no loadable checkpoint yet (checkpoints/ckpt_*.pt)")
+    it, state, _ = found
+    trials = cfg.trials or int(h["eval_trials"])
+    seed_base = int(h["eval_seed"]) + SPLIT_SEED_OFFSET[cfg.split]
+    tasks = make_tasks(prof, mcfg, job.category)
+
+    from ilad_bench.api import MethodContext
+
+    import numpy as np
+
+    from ilad_bench.harness.store import MetricsLogger
+
+    ctx = MethodContext(task=tasks["train"], seed=job.seed, rng=np.random.default_rng(job.seed),
+                        logger=MetricsLogger(cfg.run_dir, prefix="[eval] "), checkpoints=FileCheckpointStore(cfg.run_dir),
+                        run_dir=cfg.run_dir)
+    agent = spec.load_agent(mcfg, state, ctx)
+    env = tasks[cfg.split].make(int(prof["task"]["num_envs"]), split=cfg.split, seed=int(h["eval_seed"]))
+    try:
+        res = evaluate(agent, env, trials, seed_base)
+    finally:
+        env.close()
+    res = {"run_dir": str(cfg.run_dir), "split": cfg.split, "iteration": it, **res}
+    if cfg.video is not None:
+        _video(cfg, prof, mcfg, job, agent, seed_base)
+        res["video"] = str(cfg.video)
+    if cfg.out is not None:
+        atomic_write_json(cfg.out, res)
+    summary = {k: v for k, v in res.items() if k != "per_trial"}
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _video(cfg: EvalConfig, prof: dict, mcfg: Any, job: Any, agent: Any, seed_base: int) -> None:
+    from ilad_bench.commands.doctor import vulkan_status
+    from ilad_bench.harness.evaluate import evaluate
+    from ilad_bench.harness.job import make_tasks
+
+    ok, detail = vulkan_status()
+    if not ok:
+        raise IladBenchError(f"--video needs a Vulkan render device, and there is none ({detail}); "
+                             "see `ilad-bench doctor` for the fix, or leave out --video")
+    import imageio.v2 as imageio
+
+    tasks = make_tasks(prof, mcfg, job.category, env_kwargs={"render_mode": "rgb_array"})
+    env = _RecordingEnv(tasks[cfg.split].make(1, split=cfg.split, seed=int(prof["harness"]["eval_seed"])))
+    try:
+        evaluate(agent, env, cfg.video_trials, seed_base)
+    finally:
+        env.close()
+    if not env.frames:
+        raise IladBenchError("the environment rendered no frames")
+    cfg.video.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(str(cfg.video), env.frames, fps=20)
+    print(f"wrote {cfg.video} ({len(env.frames)} frames)", file=sys.stderr)

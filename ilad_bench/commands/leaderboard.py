@@ -1,0 +1,75 @@
+"""`ilad-bench leaderboard`: add finished runs to the committed leaderboard; regenerate its table."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import tyro
+
+from ilad_bench.cli import dispatch
+
+
+@dataclasses.dataclass
+class AddConfig:
+    """Add every finished run below the given folders to leaderboard/results/ (one file per
+    method variant and profile; a run of the same category and seed replaces the old one), then
+    regenerate leaderboard/README.md."""
+
+    run_dirs: tyro.conf.Positional[tuple[Path, ...]]
+    """Run folders, or folders holding run folders (e.g. runs/quick)."""
+
+
+@dataclasses.dataclass
+class ReadmeConfig:
+    """Regenerate leaderboard/README.md from the results files."""
+
+
+@dataclasses.dataclass
+class CheckConfig:
+    """Validate every leaderboard results file against leaderboard/schema.json."""
+
+
+def add_main(argv: list[str]) -> int:
+    """`leaderboard add RUN_DIR...`."""
+    from ilad_bench.harness import leaderboard
+
+    cfg = tyro.cli(AddConfig, args=argv, prog="ilad-bench leaderboard add")
+    written, warnings = leaderboard.add(list(cfg.run_dirs))
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    for p in written:
+        print(f"updated {p}")
+    return 0
+
+
+def readme_main(argv: list[str]) -> int:
+    """`leaderboard readme`."""
+    from ilad_bench.harness import leaderboard
+
+    tyro.cli(ReadmeConfig, args=argv, prog="ilad-bench leaderboard readme")
+    print(f"wrote {leaderboard.write_readme()}")
+    return 0
+
+
+def check_main(argv: list[str]) -> int:
+    """`leaderboard check`."""
+    from ilad_bench.harness import leaderboard
+
+    tyro.cli(CheckConfig, args=argv, prog="ilad-bench leaderboard check")
+    files = leaderboard.load_all()
+    print(f"{len(files)} results file(s) valid")
+    return 0
+
+
+COMMANDS = {
+    "add": ("ilad_bench.commands.leaderboard:add_main", "Add finished runs (RUN_DIR...) and regenerate the README."),
+    "readme": ("ilad_bench.commands.leaderboard:readme_main", "Regenerate leaderboard/README.md."),
+    "check": ("ilad_bench.commands.leaderboard:check_main", "Validate the results files against the schema."),
+}
+
+
+def main(argv: list[str]) -> int:
+    """Dispatch `ilad-bench leaderboard SUBCOMMAND`."""
+    return dispatch("ilad-bench leaderboard", COMMANDS, argv, doc=__doc__.splitlines()[0])

@@ -1,0 +1,85 @@
+"""`ilad-bench run`: train and evaluate methods over categories and seeds."""
+
+from __future__ import annotations
+
+import dataclasses
+import shlex
+import sys
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from ilad_bench import paths
+from ilad_bench.errors import IladBenchError
+
+
+@dataclasses.dataclass
+class RunConfig:
+    """Train METHOD on the training objects of each category for each seed, then evaluate it on
+    the unseen test objects (deterministic actions, fixed evaluation seeds shared by every
+    method). One run folder per (method, category, seed) under --out; running the same command
+    again skips finished jobs and resumes unfinished ones from their newest checkpoint."""
+
+    method: tuple[str, ...]
+    """Method(s) to run: names from `ilad-bench methods`, or "module:object" for a plugin that is
+    not installed yet."""
+    category: tuple[str, ...] = ("all",)
+    """Categories (bottle remote mug can camera), or "all"."""
+    seeds: int = 5
+    """Number of seeds: seeds 0..N-1 (ignored when --seed is given)."""
+    seed: tuple[int, ...] = ()
+    """Explicit seeds (instead of --seeds)."""
+    profile: str = "quick"
+    """Profile: smoke (whole pipeline in about a minute), quick (CPU-sized), paper (the paper's
+    settings), or a path to a .toml file."""
+    demos: int | None = None
+    """Demonstrations per category (100, or 1000 = "large"); same as --set demos.num=N."""
+    set: tuple[str, ...] = ()
+    """Overrides section.key=value, e.g. harness.eval_trials=20 or method.ilad.T=20."""
+    executor: Literal["local", "ray"] = "local"
+    """local: a process pool on this machine; ray: Ray tasks on a cluster (pip install ilad-bench[ray])."""
+    workers: int | None = None
+    """Parallel jobs of the local executor (default: the CPU count)."""
+    ray_address: str | None = None
+    """Ray cluster address ("auto" after `ray start`, or "ray://host:10001"); default: a local instance."""
+    out: Path | None = None
+    """Root of the run folders (default: $ILAD_BENCH_RUNS/<profile>, i.e. runs/<profile>)."""
+
+
+def make_jobs(cfg: RunConfig, command: str = "") -> list:
+    """The jobs of a run command (validates methods, categories, profile and overrides)."""
+    from ilad_bench.harness.job import Job, build_config, check_categories, resolve_method
+    from ilad_bench.profiles import load_profile
+
+    overrides = list(cfg.set)
+    if cfg.demos is not None:
+        overrides.append(f"demos.num={cfg.demos}")
+    prof = load_profile(cfg.profile, overrides)
+    cats = check_categories(list(cfg.category))
+    seeds = list(cfg.seed) if cfg.seed else list(range(cfg.seeds))
+    if not seeds:
+        raise IladBenchError("no seeds: give --seeds N (N >= 1) or --seed S ...")
+    for m in cfg.method:
+        build_config(resolve_method(m), prof)  # fail fast on unknown methods or fields
+    out = cfg.out if cfg.out is not None else paths.runs_dir() / prof["profile"]
+    return [Job(method=m, category=c, seed=s, profile=prof, out=str(Path(out).resolve()), command=command)
+            for m in cfg.method for c in cats for s in seeds]
+
+
+def main(argv: list[str]) -> int:
+    """Run the sweep; exit 1 when a job failed."""
+    from ilad_bench.harness.executors import run_jobs
+
+    cfg = tyro.cli(RunConfig, args=argv, prog="ilad-bench run")
+    command = shlex.join(["ilad-bench", "run", *argv])
+    jobs = make_jobs(cfg, command)
+    print(f"{len(jobs)} job(s): {', '.join(cfg.method)} x {len({j.category for j in jobs})} categories x "
+          f"{len({j.seed for j in jobs})} seeds, profile {jobs[0].profile['profile']}, out {jobs[0].out}", file=sys.stderr)
+    results = run_jobs(jobs, cfg.executor, cfg.workers, cfg.ray_address)
+    failed = [r for r in results if r.get("status") == "failed"]
+    for r in failed:
+        print(f"FAILED {r['job']}: {r['error']}\n{r.get('traceback', '')}", file=sys.stderr)
+    if not failed:
+        print(f"all {len(results)} job(s) finished; tables: ilad-bench table --runs {jobs[0].out}", file=sys.stderr)
+    return 1 if failed else 0

@@ -1,0 +1,115 @@
+"""CEM with model-predictive control, exactly as the paper's Sec. 3.1 states it:
+
+    min_{a_1..a_K} ||j_K^r - j^h||^2 + lambda ||p_K - p_1||^2,   lambda = 10
+
+j: the 17 hand keypoints (palm centre, finger joints, fingertips; `KEYPOINT_LINKS`) in 3-D,
+j^h those of the target grasp, p the object position (p_1 at the start of the demo). Each step:
+sample action sequences from G(mu, diag(sigma^2)) (200 samples, horizon K = 5), simulate each
+from the current state in the real task (state save/restore), refit mu and sigma to the 10
+lowest-cost ones, repeat a few iterations; execute the first action of the best sequence,
+replan from the new state warm-started with the shifted plan; stop when the cost of the
+executed state is below delta (0.06).
+
+The "w/o grasp poses" ablation (Tab. 3) swaps the first term for the palm-to-object distance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Protocol
+
+import numpy as np
+import torch
+
+#: The object-motion weight lambda of the paper's objective.
+LAMBDA = 10.0
+
+
+@dataclasses.dataclass
+class CEMConfig:
+    """CEM-MPC settings (defaults: the paper's)."""
+
+    samples: int = 200
+    """Action sequences sampled per CEM iteration."""
+    elites: int = 10
+    """Lowest-cost sequences the Gaussian is refit to."""
+    horizon: int = 5
+    """Actions per sequence (K)."""
+    iterations: int = 3
+    """CEM iterations per MPC step."""
+    init_std: float = 0.5
+    """Initial standard deviation of the normalized actions."""
+    min_std: float = 0.05
+    """Floor of the refit standard deviation."""
+    lam: float = LAMBDA
+    """Weight of the object-motion term."""
+    delta: float = 0.06
+    """Stop when the cost of the executed state falls below this."""
+    max_steps: int = 80
+    """Give up (failed attempt) after this many executed actions."""
+
+
+class RolloutSim(Protocol):
+    """Simulates candidate action sequences from a saved state of the real task."""
+
+    def rollout(self, state: dict, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """From `state`, run each sequence (N, K, A); return the final keypoints (N, 17, 3) and
+        object positions (N, 3), world frame."""
+        ...
+
+
+CostFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def grasp_cost(target_keypoints: torch.Tensor, p1: torch.Tensor, lam: float = LAMBDA) -> CostFn:
+    """The paper's objective ||j_K - j^h||^2 + lam ||p_K - p_1||^2 (sum over keypoints)."""
+
+    def cost(kp: torch.Tensor, obj: torch.Tensor) -> torch.Tensor:
+        return ((kp - target_keypoints) ** 2).sum((-1, -2)) + lam * ((obj - p1) ** 2).sum(-1)
+
+    return cost
+
+
+def palm_cost(p1: torch.Tensor, lam: float = LAMBDA) -> CostFn:
+    """Ablation without grasp poses: ||palm_K - p_K||^2 + lam ||p_K - p_1||^2 (keypoint 0 is the palm)."""
+
+    def cost(kp: torch.Tensor, obj: torch.Tensor) -> torch.Tensor:
+        return ((kp[..., 0, :] - obj) ** 2).sum(-1) + lam * ((obj - p1) ** 2).sum(-1)
+
+    return cost
+
+
+@dataclasses.dataclass
+class CEMPlanner:
+    """Stateful CEM-MPC planner: call `act` once per executed step."""
+
+    sim: RolloutSim
+    cost: CostFn
+    action_dim: int
+    cfg: CEMConfig
+    rng: np.random.Generator
+
+    def __post_init__(self) -> None:
+        self.mean = np.zeros((self.cfg.horizon, self.action_dim))
+        self.sim_steps = 0
+
+    def act(self, state: dict) -> tuple[np.ndarray, float]:
+        """Plan from `state`; return the first action of the best sequence and its predicted cost."""
+        c = self.cfg
+        mean = self.mean.copy()
+        std = np.full_like(mean, c.init_std)
+        best_seq, best_cost = None, np.inf
+        for _ in range(c.iterations):
+            seqs = np.clip(mean + std * self.rng.standard_normal((c.samples, *mean.shape)), -1.0, 1.0)
+            seqs[0] = np.clip(mean, -1.0, 1.0)  # the current mean is always a candidate
+            kp, obj = self.sim.rollout(state, seqs)
+            self.sim_steps += c.samples * c.horizon
+            costs = self.cost(kp, obj).numpy()
+            order = np.argsort(costs)
+            elite = seqs[order[: c.elites]]
+            mean, std = elite.mean(0), np.maximum(elite.std(0), c.min_std)
+            if costs[order[0]] < best_cost:
+                best_cost, best_seq = float(costs[order[0]]), seqs[order[0]].copy()
+        # warm start: the best plan shifted by one step, last action repeated
+        self.mean = np.concatenate([best_seq[1:], best_seq[-1:]], 0)
+        return best_seq[0].astype(np.float32), best_cost

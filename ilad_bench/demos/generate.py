@@ -1,0 +1,458 @@
+"""Demonstration generation (paper Sec. 3.1): per attempt, reset the task, take a valid grasp of
+the episode's object that the hand can reach in the object's resting pose, plan toward it with
+CEM-MPC (or RRT, or CEM on the palm-object distance for the "w/o grasp poses" ablation) in the
+real task, and record the executed actions. An attempt that does not get below delta is logged
+and skipped, never written.
+
+Layout of a dataset folder `demos_dir()/{name}-{config hash}/` (or `--out`):
+  {name}.h5, {name}.json   the dataset (see `ilad_bench.demos.dataset`), written last
+  parts/attempt-NNNNN.h5/.json   one finished demo per file (what a resumed run keeps)
+  attempts.jsonl           one line per finished attempt: ok or failed, why, cost, timings
+The name is `{category}-{split}-{planner label}-{num}`, e.g. `bottle-train-cem-100`,
+`bottle-train-cem-nograsp-100`, `bottle-train-cem-d0.1-100`, `bottle-train-rrt-100`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ilad_bench import paths
+from ilad_bench.demos.cem import CEMConfig, CEMPlanner, grasp_cost, palm_cost
+from ilad_bench.demos.rrt import RRTConfig, rrt_plan, track_action
+from ilad_bench.demos.synthesis import SynthesisConfig
+from ilad_bench.demos.validate import ValidationConfig
+from ilad_bench.errors import IladBenchError, unknown_choice
+from ilad_bench.io import hash_json
+
+PLANNERS = ("cem", "rrt")
+
+
+@dataclasses.dataclass
+class DemoProfile:
+    """Settings of one demo-generation profile."""
+
+    cem: CEMConfig
+    rrt: RRTConfig
+    synthesis: SynthesisConfig
+    validation: ValidationConfig
+    train_objects: int
+    """Use the first N objects of the split (0 = all)."""
+    attempts_per_demo: float = 3.0
+    """Give up after ceil(num * this) + 2 attempts."""
+
+
+PROFILES: dict[str, DemoProfile] = {
+    "smoke": DemoProfile(
+        CEMConfig(samples=24, elites=4, horizon=3, iterations=2, max_steps=60),
+        RRTConfig(max_nodes=3000),
+        SynthesisConfig(batch=24, steps=150),
+        ValidationConfig(batch=12, hold_s=0.5),
+        train_objects=2,
+    ),
+    "quick": DemoProfile(
+        CEMConfig(samples=64, elites=8, horizon=5, iterations=2, max_steps=80),
+        RRTConfig(),
+        SynthesisConfig(batch=64, steps=200),
+        ValidationConfig(),
+        train_objects=10,
+    ),
+    "paper": DemoProfile(CEMConfig(), RRTConfig(), SynthesisConfig(), ValidationConfig(), train_objects=0),
+}
+
+
+def get_profile(name: str) -> DemoProfile:
+    """A demo profile by name."""
+    if name not in PROFILES:
+        raise unknown_choice("demo profile", name, list(PROFILES))
+    return PROFILES[name]
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoSpec:
+    """What dataset to make."""
+
+    category: str
+    num: int
+    planner: str = "cem"
+    grasp_pose: bool = True
+    delta: float = 0.06
+    profile: str = "quick"
+    split: str = "train"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.planner not in PLANNERS:
+            raise unknown_choice("planner", self.planner, PLANNERS)
+        if self.planner == "rrt" and not self.grasp_pose:
+            raise IladBenchError("--planner rrt plans toward the target grasp; it cannot be combined with --no-grasp-pose")
+        if self.num < 1:
+            raise IladBenchError(f"--num must be at least 1 (got {self.num})")
+        if not self.delta > 0:
+            raise IladBenchError(f"--delta must be positive (got {self.delta})")
+        get_profile(self.profile)
+
+    @property
+    def label(self) -> str:
+        """Planner label of the name: cem, cem-nograsp, cem-d0.1, rrt, ..."""
+        s = self.planner + ("" if self.grasp_pose else "-nograsp")
+        return s + ("" if math.isclose(self.delta, 0.06) else f"-d{self.delta:g}")
+
+    @property
+    def name(self) -> str:
+        """`{category}-{split}-{label}-{num}`."""
+        return f"{self.category}-{self.split}-{self.label}-{self.num}"
+
+    def config(self) -> dict[str, Any]:
+        """Everything that determines the demos (hashed into the folder name)."""
+        return {"spec": dataclasses.asdict(self), "profile": dataclasses.asdict(get_profile(self.profile)), "object_ids": self.object_ids(), "v": 1}
+
+    def object_ids(self) -> list[str]:
+        """The objects demos are made on."""
+        from ilad_bench.assets import object_ids
+
+        ids = object_ids(self.category, self.split)
+        n = get_profile(self.profile).train_objects
+        return ids[:n] if n else ids
+
+
+def dataset_dir(spec: DemoSpec, out: str | Path | None = None) -> Path:
+    """The folder of a spec's dataset."""
+    base = Path(out) if out is not None else paths.demos_dir()
+    return base / f"{spec.name}-{hash_json(spec.config())[:8]}"
+
+
+class DemoWorker:
+    """Makes demo attempts: the executing env, the planning env and the grasp library."""
+
+    def __init__(self, spec: DemoSpec, backend: str = "physx_cpu") -> None:
+        from ilad_bench.demos.hand_model import hand_model
+        from ilad_bench.demos.sim import CPURolloutSim, make_task_env
+
+        torch.set_num_threads(1)
+        self.spec = spec
+        self.profile = get_profile(spec.profile)
+        self.cem_cfg = dataclasses.replace(self.profile.cem, delta=spec.delta)
+        self.ids = spec.object_ids()
+        self.env = make_task_env(spec.category, self.ids, spec.split)
+        self.plan_env = make_task_env(spec.category, self.ids, spec.split, obs_mode="none", reward_mode="none")
+        self.sim = CPURolloutSim(self.plan_env)
+        self.hand = hand_model()
+        self._grasps: dict[str, Any] = {}
+
+    def env_info(self) -> dict[str, Any]:
+        """ManiSkill's `env_info` of the recorded task."""
+        from ilad_bench.demos.sim import task_env_kwargs
+
+        return {
+            "env_id": self.env.unwrapped.spec.id,
+            "env_kwargs": task_env_kwargs(self.ids, self.spec.split),
+            "max_episode_steps": int(self.env.spec.max_episode_steps),
+        }
+
+    def grasps_for(self, asset):
+        """Valid grasps of an object (synthesized and validated on first use)."""
+        from ilad_bench.demos.library import object_grasps
+
+        if asset.object_id not in self._grasps:
+            self._grasps[asset.object_id] = object_grasps(asset, self.profile.synthesis, self.profile.validation)
+        return self._grasps[asset.object_id]
+
+    def attempt(self, index: int, parts_dir: Path) -> dict[str, Any]:
+        """Run attempt `index` (its reset seed is derived from it); write its part if it
+        reaches delta. Returns the log record."""
+        from ilad_bench.demos.dataset import stack_states, write_part
+        from ilad_bench.demos.sim import place_grasps
+
+        t0 = time.perf_counter()
+        self.sim.seconds = 0.0
+        seed = int(self.spec.seed) * 1_000_003 + index
+        rng = np.random.default_rng(seed)
+        env, u = self.env, self.env.unwrapped
+        obs, _ = env.reset(seed=seed)
+        asset = u.assets[int(u.asset_idx[0])]
+        rec: dict[str, Any] = {"attempt": index, "seed": seed, "object_id": asset.object_id}
+        p1 = u.object_position()[0].cpu().float()
+        target_q = np.full(22, np.nan, dtype=np.float32)
+        grasp_index = -1
+        t_grasp = time.perf_counter()
+        if self.spec.grasp_pose:
+            lib = self.grasps_for(asset)
+            g = lib.grasps
+            if len(g) == 0:
+                return dict(rec, status="failed", reason=f"no valid grasp for {asset.object_id}", seconds=time.perf_counter() - t0)
+            q22, kp, ok = place_grasps(self.hand, env, g.wrist_pos, g.wrist_rot, g.qpos)
+            feasible = np.flatnonzero(ok.numpy())
+            if len(feasible) == 0:
+                return dict(rec, status="failed", reason=f"unreachable: none of the {len(g)} grasps of {asset.object_id} clears the table in this pose",
+                            seconds=time.perf_counter() - t0)
+            grasp_index = int(rng.choice(feasible))
+            target_q = q22[grasp_index].numpy().astype(np.float32)
+            cost = grasp_cost(kp[grasp_index], p1, self.cem_cfg.lam)
+        else:
+            cost = palm_cost(p1, self.cem_cfg.lam)
+        t_grasp = time.perf_counter() - t_grasp
+
+        states = [u.get_state_dict()]
+        observations = [{k: v[0].cpu().numpy() for k, v in obs.items()}]
+        actions, rewards, terms, truncs, succ, fail, obj_moves = [], [], [], [], [], [], []
+        max_steps = min(self.cem_cfg.max_steps, int(env.spec.max_episode_steps))
+
+        def now_cost() -> float:
+            return float(cost(u.agent.keypoint_positions().cpu().float(), u.object_position().cpu().float())[0])
+
+        def execute(a: np.ndarray) -> bool:
+            o, r, te, tr, info = env.step(torch.as_tensor(a)[None])
+            actions.append(a.astype(np.float32))
+            observations.append({k: v[0].cpu().numpy() for k, v in o.items()})
+            states.append(u.get_state_dict())
+            rewards.append(float(r[0]))
+            terms.append(bool(te[0]))
+            truncs.append(bool(tr[0]))
+            succ.append(bool(info["success"][0]))
+            fail.append(bool(info["fail"][0]))
+            obj_moves.append(float((u.object_position()[0].cpu().float() - p1).norm()))
+            return bool(te[0]) or bool(tr[0])
+
+        c = now_cost()
+        if self.spec.planner == "cem":
+            planner = CEMPlanner(self.sim, cost, 22, self.cem_cfg, rng)
+            while c >= self.spec.delta and len(actions) < max_steps:
+                a, _ = planner.act(u.get_state_dict())
+                done = execute(a)
+                c = now_cost()
+                if done:
+                    break
+        else:
+            path = self._rrt_path(target_q, rng, asset)
+            if path is None:
+                return dict(rec, status="failed", reason="RRT found no collision-free path", seconds=time.perf_counter() - t0)
+            from ilad_bench.tasks.agents import floating_allegro as fa
+
+            scale = np.array([fa.DELTA_TRANSLATION] * 3 + [fa.DELTA_ROTATION] * 3 + [fa.DELTA_FINGER] * 16)
+            cursor = 0
+            while c >= self.spec.delta and len(actions) < max_steps:
+                qpos = u.agent.robot.get_qpos()[0].cpu().numpy()
+                a, cursor = track_action(qpos, path, cursor, scale)
+                done = execute(a)
+                c = now_cost()
+                if done:
+                    break
+        p_now = u.object_position()[0].cpu().float()
+        disp = float((p_now - p1).norm())
+        max_disp = float(max([disp] + obj_moves))
+        rec.update(cost=c, steps=len(actions), object_displacement=disp, max_object_displacement=max_disp,
+                   seconds=time.perf_counter() - t0, plan_seconds=self.sim.seconds, grasp_seconds=t_grasp, grasp_index=grasp_index)
+        if c >= self.spec.delta:
+            return dict(rec, status="failed", reason=f"cost {c:.4f} still above delta {self.spec.delta} after {len(actions)} steps")
+        episode = {
+            "episode_seed": seed,
+            "reset_kwargs": {"seed": seed, "options": {}},
+            "control_mode": "pd_joint_delta_pos",
+            "elapsed_steps": len(actions),
+            "success": succ[-1],
+            "fail": fail[-1],
+            "object_id": asset.object_id,
+            "grasp_index": grasp_index,
+            "target_qpos": target_q.tolist(),
+            "final_cost": c,
+            "object_displacement": disp,
+            "max_object_displacement": max_disp,
+            "reached": True,
+            "attempt": index,
+        }
+        arrays = {
+            "obs": {k: np.stack([o[k] for o in observations]) for k in observations[0]},
+            "actions": np.stack(actions),
+            "rewards": np.asarray(rewards, dtype=np.float32),
+            "terminated": np.asarray(terms),
+            "truncated": np.asarray(truncs),
+            "success": np.asarray(succ),
+            "fail": np.asarray(fail),
+            "env_states": stack_states(states),
+            "target_qpos": target_q,
+        }
+        write_part(parts_dir / f"attempt-{index:05d}.h5", episode, arrays, self.env_info())
+        rec["seconds"] = time.perf_counter() - t0
+        return dict(rec, status="ok")
+
+    def _rrt_path(self, target_q: np.ndarray, rng: np.random.Generator, asset) -> list[np.ndarray] | None:
+        """Plan with RRT in joint space; kinematic collisions against the object and table."""
+        from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
+
+        from ilad_bench.demos.energy import ObjectSDF
+        from ilad_bench.demos.hand_model import float_qpos_to_wrist
+
+        u = self.env.unwrapped
+        sdf = ObjectSDF.from_mesh_file(asset.visual_mesh)
+        pose = u.obj.pose.raw_pose[0].cpu().float()
+        r_obj, p_obj = quaternion_to_matrix(pose[3:7]), pose[:3]
+        root = u.agent.robot.pose.raw_pose[0, :3].cpu().float()
+        start = u.agent.robot.get_qpos()[0].cpu().numpy()
+        with torch.no_grad():
+            wp, wr, q = float_qpos_to_wrist(torch.as_tensor(target_q)[None])
+            tf = self.hand.link_transforms(wp + root, wr, q)
+            pts = (self.hand.surface_points(tf)[0] - p_obj) @ r_obj
+            goal_pen = float(torch.relu(-sdf.query(pts)[0]).max())
+        tol = max(0.005, goal_pen + 0.002)
+
+        def in_collision(x: np.ndarray) -> bool:
+            with torch.no_grad():
+                wp, wr, q = float_qpos_to_wrist(torch.as_tensor(x, dtype=torch.float32)[None])
+                tf = self.hand.link_transforms(wp + root, wr, q)
+                pw = self.hand.surface_points(tf)[0]
+                if float(pw[:, 2].min()) < 0.0:
+                    return True
+                d, _ = sdf.query((pw - p_obj) @ r_obj)
+                return float(d.min()) < -tol
+
+        try:
+            return rrt_plan(start, target_q, in_collision, self.profile.rrt, rng)
+        except IladBenchError:
+            return None
+
+    def close(self) -> None:
+        """Close both environments."""
+        self.env.close()
+        self.plan_env.close()
+
+
+def read_attempts(log: Path) -> list[dict[str, Any]]:
+    """Finished attempts of a (possibly interrupted) run; a torn last line is ignored."""
+    out = []
+    if log.exists():
+        for line in log.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return out
+
+
+def _append(log: Path, rec: dict[str, Any]) -> None:
+    with open(log, "a", encoding="utf-8") as f:
+        f.write(json.dumps(rec, sort_keys=True, default=float) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+# Per-process state of pool workers (one DemoWorker per process, built by the initializer).
+_PROCESS_WORKER: dict[str, DemoWorker] = {}
+
+
+def _init_process(spec: DemoSpec) -> None:
+    import os as _os
+
+    _os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
+    _PROCESS_WORKER["w"] = DemoWorker(spec)
+
+
+def _run_in_process(index: int, parts_dir: str) -> dict[str, Any]:
+    return _PROCESS_WORKER["w"].attempt(index, Path(parts_dir))
+
+
+def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, progress: bool = True, max_attempts: int | None = None) -> Path:
+    """Make (or finish) the dataset of `spec`; returns the .h5 path. Resumable: finished demos
+    and logged attempts are kept; the run continues with the next attempt."""
+    from ilad_bench.demos.dataset import merge_parts
+    from ilad_bench.io import atomic_write_json
+
+    folder = dataset_dir(spec, out)
+    final = folder / f"{spec.name}.h5"
+    if final.exists() and final.with_suffix(".json").exists():
+        return final
+    parts = folder / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(folder / "config.json", spec.config())
+    log = folder / "attempts.jsonl"
+    done = read_attempts(log)
+    tried = {r["attempt"] for r in done}
+    ok = sorted(r["attempt"] for r in done if r["status"] == "ok" and (parts / f"attempt-{r['attempt']:05d}.h5").exists())
+    tried -= {r["attempt"] for r in done if r["status"] == "ok"} - set(ok)  # logged ok but part lost: redo
+    limit = max_attempts if max_attempts is not None else math.ceil(spec.num * get_profile(spec.profile).attempts_per_demo) + 2
+    todo = [i for i in range(limit) if i not in tried]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=spec.num, initial=min(len(ok), spec.num), desc=spec.name, unit="demo")
+
+    def record(rec: dict[str, Any]) -> None:
+        _append(log, rec)
+        if rec["status"] == "ok":
+            ok.append(rec["attempt"])
+            if bar is not None:
+                bar.update(1)
+        if bar is not None:
+            n_try = len(read_attempts(log))
+            bar.set_postfix(tries=n_try, reach=f"{len(ok) / max(1, n_try):.0%}")
+
+    if len(ok) < spec.num:
+        if workers <= 1:
+            worker = DemoWorker(spec)
+            try:
+                for i in todo:
+                    if len(ok) >= spec.num:
+                        break
+                    record(worker.attempt(i, parts))
+            finally:
+                worker.close()
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_process, initargs=(spec,)) as pool:
+                pending = set()
+                it = iter(todo)
+                while True:
+                    while len(pending) < workers and len(ok) + len(pending) < spec.num + workers - 1:
+                        i = next(it, None)
+                        if i is None:
+                            break
+                        pending.add(pool.submit(_run_in_process, i, str(parts)))
+                    if not pending:
+                        break
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for f in finished:
+                        record(f.result())
+                    if len(ok) >= spec.num:
+                        for f in pending:
+                            f.cancel()
+                        for f in pending:
+                            if not f.cancelled():
+                                record(f.result())
+                        break
+    if bar is not None:
+        bar.close()
+    if len(ok) < spec.num:
+        n_try = len(read_attempts(log))
+        raise IladBenchError(
+            f"only {len(ok)} of {spec.num} demos reached delta={spec.delta} in {n_try} attempts (reasons in {log}); "
+            "raise the attempt budget, use a larger profile, or check the grasps with `ilad-bench grasps preview`"
+        )
+    chosen = sorted(ok)[: spec.num]
+    attempts = read_attempts(log)
+    meta = {
+        "name": spec.name,
+        "category": spec.category,
+        "split": spec.split,
+        "planner": spec.planner,
+        "grasp_pose": spec.grasp_pose,
+        "delta": spec.delta,
+        "profile": spec.profile,
+        "num": spec.num,
+        "config_hash": hash_json(spec.config()),
+        "config": spec.config(),
+        "attempts": len(attempts),
+        "reached": sum(r["status"] == "ok" for r in attempts),
+    }
+    merge_parts([parts / f"attempt-{i:05d}.h5" for i in chosen], final, meta)
+    return final

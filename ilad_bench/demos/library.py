@@ -1,0 +1,101 @@
+"""The grasp library: validated grasps per object, synthesized on demand and cached.
+
+`cache_dir()/grasps/{category}/{object_id}-{key}.npz` holds every candidate of one synthesis
+run (object frame), its validity from the physics test and its worst displacement; the key
+hashes the object's visual mesh, the synthesis and validation settings and `LIBRARY_VERSION`,
+so a changed object or setting makes a new file and a finished one is never redone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io as _io
+from pathlib import Path
+
+import numpy as np
+
+from ilad_bench import paths
+from ilad_bench.demos.synthesis import Grasps, SynthesisConfig
+from ilad_bench.demos.validate import ValidationConfig, diversity
+from ilad_bench.errors import IladBenchError
+from ilad_bench.io import atomic_write_bytes, hash_json, sha256_file
+
+#: Bump when synthesis or validation code changes what they produce.
+LIBRARY_VERSION = 1
+
+
+@dataclasses.dataclass
+class ObjectGrasps:
+    """All candidates of one object, with their physics verdict."""
+
+    object_id: str
+    candidates: Grasps
+    valid: np.ndarray
+    displacement: np.ndarray
+    path: Path
+
+    @property
+    def grasps(self) -> Grasps:
+        """The valid grasps."""
+        return self.candidates.subset(self.valid)
+
+    def summary(self) -> dict[str, float | int | str]:
+        """Per-object report: candidates, valid, diversity (mean pairwise wrist distance, m)."""
+        return {
+            "object_id": self.object_id,
+            "candidates": int(len(self.candidates)),
+            "valid": int(self.valid.sum()),
+            "diversity_m": round(diversity(self.grasps), 4),
+        }
+
+
+def library_path(asset, syn: SynthesisConfig, val: ValidationConfig) -> Path:
+    """Where the grasps of `asset` under these settings are cached."""
+    key = hash_json(
+        {
+            "mesh": sha256_file(asset.visual_mesh),
+            "hulls": [sha256_file(h) for h in asset.collision_meshes],
+            "mass": float(asset.mass_kg),
+            "syn": dataclasses.asdict(syn),
+            "val": dataclasses.asdict(val),
+            "v": LIBRARY_VERSION,
+        }
+    )[:16]
+    return paths.cache_dir() / "grasps" / asset.category / f"{asset.object_id}-{key}.npz"
+
+
+def _read(path: Path, object_id: str) -> ObjectGrasps:
+    try:
+        with np.load(path) as d:
+            cand = Grasps.from_dict(d)
+            return ObjectGrasps(object_id, cand, d["valid"].astype(bool), d["displacement"], path)
+    except (OSError, KeyError, ValueError) as e:
+        raise IladBenchError(f"grasp file {path} is unreadable ({e}); delete it and run `ilad-bench grasps synthesize` again") from e
+
+
+def object_grasps(asset, syn: SynthesisConfig | None = None, val: ValidationConfig | None = None, build: bool = True) -> ObjectGrasps:
+    """Validated grasps of one object, synthesized and tested if not cached (when `build`)."""
+    syn = syn or SynthesisConfig()
+    val = val or ValidationConfig()
+    path = library_path(asset, syn, val)
+    if path.exists():
+        return _read(path, asset.object_id)
+    if not build:
+        raise IladBenchError(f"no grasps for {asset.object_id} yet; run `ilad-bench grasps synthesize --category {asset.category}`")
+    from ilad_bench.demos.energy import ObjectSDF
+    from ilad_bench.demos.hand_model import hand_model
+    from ilad_bench.demos.synthesis import synthesize
+    from ilad_bench.demos.validate import validate_grasps
+
+    sdf = ObjectSDF.from_mesh_file(asset.visual_mesh)
+    cand, keep = synthesize(hand_model(), sdf, syn)
+    passing = cand.subset(keep)
+    valid = np.zeros(len(cand), dtype=bool)
+    disp = np.full(len(cand), np.inf)
+    v, w = validate_grasps(asset, passing, val)
+    valid[keep] = v
+    disp[keep] = w
+    buf = _io.BytesIO()
+    np.savez(buf, **cand.to_dict(), valid=valid, displacement=disp)
+    atomic_write_bytes(path, buf.getvalue())
+    return ObjectGrasps(asset.object_id, cand, valid, disp, path)

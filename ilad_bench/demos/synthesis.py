@@ -1,0 +1,171 @@
+"""Grasp synthesis for the Allegro hand on any object (DexGraspNet spirit, ilad-facts.md).
+
+A batch of hands starts spread around the object, palm toward it (side approaches at several
+heights for power grasps and wraps, top approaches for rim and cap grasps; a random roll about
+the palm normal), then the energy of `ilad_bench.demos.energy` is minimized by annealed noisy
+gradient descent (Adam steps plus Langevin noise whose temperature decays to zero). Candidates
+whose final energy terms pass the thresholds go on to the physics check of `validate.py`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import torch
+
+from ilad_bench.demos.energy import EnergyWeights, ObjectSDF, grasp_energy
+from ilad_bench.demos.hand_model import HandModel, matrix_to_rot6d, rot6d_to_matrix
+
+
+@dataclasses.dataclass
+class SynthesisConfig:
+    """Settings of grasp synthesis."""
+
+    batch: int = 128
+    """Candidates optimized together per object."""
+    steps: int = 250
+    """Optimization steps."""
+    lr: float = 5e-3
+    """Adam step size (translation in m, 6-D rotation and joint angles in their units)."""
+    temperature: float = 2e-3
+    """Initial Langevin noise scale; decays linearly to zero."""
+    top_fraction: float = 0.25
+    """Share of initial wrist poses approaching from above (the rest approach from the side)."""
+    standoff: float = 0.03
+    """Initial palm distance from the object's surface (m)."""
+    max_pen: float = 0.02
+    """Keep candidates whose summed penetration depth is below this (m)."""
+    max_dis: float = 0.04
+    """Keep candidates whose summed finger-pad distance is below this (m)."""
+    max_spen: float = 0.01
+    """Keep candidates whose self-penetration is below this (m)."""
+    seed: int = 0
+    """Random seed."""
+
+
+@dataclasses.dataclass
+class Grasps:
+    """A set of grasps in the object frame (numpy, float32)."""
+
+    wrist_pos: np.ndarray  # (N, 3)
+    wrist_rot: np.ndarray  # (N, 3, 3)
+    qpos: np.ndarray  # (N, 16)
+    energy: np.ndarray  # (N,)
+
+    def __len__(self) -> int:
+        return len(self.qpos)
+
+    def subset(self, mask: np.ndarray) -> "Grasps":
+        """The grasps selected by a boolean mask or index array."""
+        return Grasps(self.wrist_pos[mask], self.wrist_rot[mask], self.qpos[mask], self.energy[mask])
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        """Arrays for `np.savez`."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d) -> "Grasps":
+        """Inverse of `to_dict` (accepts an `np.load` result)."""
+        return cls(*(np.asarray(d[k], dtype=np.float32) for k in ("wrist_pos", "wrist_rot", "qpos", "energy")))
+
+    @classmethod
+    def concat(cls, items: "list[Grasps]") -> "Grasps":
+        """Stack several grasp sets."""
+        return cls(*(np.concatenate([getattr(g, f) for g in items]) for f in ("wrist_pos", "wrist_rot", "qpos", "energy")))
+
+
+def _look_rotation(normal: torch.Tensor, roll: torch.Tensor) -> torch.Tensor:
+    """Rotations whose +x (palm normal) is `normal` (B, 3), rolled by `roll` (B,) about it."""
+    up = torch.tensor([0.0, 0.0, 1.0]).expand_as(normal)
+    alt = torch.tensor([0.0, 1.0, 0.0]).expand_as(normal)
+    ref = torch.where((normal * up).sum(-1, keepdim=True).abs() > 0.9, alt, up)
+    z0 = torch.nn.functional.normalize(ref - (ref * normal).sum(-1, keepdim=True) * normal, dim=-1)
+    y0 = torch.cross(z0, normal, dim=-1)
+    c, s = roll.cos()[:, None], roll.sin()[:, None]
+    z = c * z0 + s * y0
+    y = torch.cross(z, normal, dim=-1)
+    return torch.stack([normal, y, z], dim=-1)
+
+
+def initial_poses(hand: HandModel, sdf: ObjectSDF, cfg: SynthesisConfig, gen: torch.Generator) -> tuple[torch.Tensor, ...]:
+    """Wrist poses spread around the object, palm facing it, fingers half open. Returns
+    (wrist_pos (B,3), wrist_rot (B,3,3), qpos (B,16))."""
+    b = cfg.batch
+    lo, hi = torch.tensor(sdf.bounds[0]), torch.tensor(sdf.bounds[1])
+    top = torch.rand(b, generator=gen) < cfg.top_fraction
+    theta = torch.rand(b, generator=gen) * 2 * math.pi
+    elev = torch.where(top, 1.2 + 0.35 * torch.rand(b, generator=gen), 0.5 * (torch.rand(b, generator=gen) - 0.5))
+    d = torch.stack([elev.cos() * theta.cos(), elev.cos() * theta.sin(), elev.sin()], -1)  # approach from d
+    height = lo[2] + (hi[2] - lo[2]) * torch.where(top, torch.full((b,), 0.5), 0.15 + 0.7 * torch.rand(b, generator=gen))
+    aim = torch.stack([torch.full((b,), float(sdf.center[0])), torch.full((b,), float(sdf.center[1])), height], -1)
+    # distance from the aim point to the surface along d, from the surface samples
+    rel = sdf.surface[None] - aim[:, None]
+    along = (rel * d[:, None]).sum(-1)
+    perp = (rel - along[..., None] * d[:, None]).norm(dim=-1)
+    reach = torch.where(perp < 0.02, along, torch.full_like(along, -1.0)).amax(-1).clamp(min=0.0)
+    palm = aim + d * (reach + cfg.standoff)[:, None]
+    roll = torch.rand(b, generator=gen) * 2 * math.pi
+    base_rot = _look_rotation(-d, roll)
+    rot = base_rot @ hand.neutral.T  # wrist frame = base_link times the inverse neutral mount
+    wrist_pos = palm - (base_rot @ hand.palm_face_local)
+    u = torch.rand(b, 16, generator=gen)
+    q = hand.lower + (hand.upper - hand.lower) * (0.1 + 0.25 * u)
+    thumb_rot = hand.joint_names.index("joint_12.0")
+    q[:, thumb_rot] = hand.upper[thumb_rot] - 0.3 * u[:, thumb_rot]
+    return wrist_pos, rot, q
+
+
+def optimize(
+    hand: HandModel,
+    sdf: ObjectSDF,
+    wrist_pos: torch.Tensor,
+    wrist_rot: torch.Tensor,
+    qpos: torch.Tensor,
+    steps: int,
+    lr: float,
+    temperature: float,
+    gen: torch.Generator,
+    weights: EnergyWeights | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    """Annealed noisy gradient descent on the grasp energy (Adam steps plus Langevin noise
+    decaying linearly to zero; joint angles kept within limits). Returns the final
+    (wrist_pos, wrist_rot, qpos, energy terms); `temperature=0` is plain refinement (GraspTTA's
+    test-time adaptation uses it)."""
+    params = [wrist_pos.clone().requires_grad_(True), matrix_to_rot6d(wrist_rot).clone().requires_grad_(True), qpos.clone().requires_grad_(True)]
+    opt = torch.optim.Adam(params, lr=lr)
+    scale = (1.0, 10.0, 20.0)  # noise per group, relative: m, rot6d, rad
+    for step in range(steps):
+        frac = 1.0 - step / max(1, steps - 1)
+        for g in opt.param_groups:
+            g["lr"] = lr * (0.2 + 0.8 * frac)
+        e = grasp_energy(hand, sdf, params[0], rot6d_to_matrix(params[1]), params[2], weights)
+        opt.zero_grad()
+        e["total"].sum().backward()
+        opt.step()
+        with torch.no_grad():
+            if temperature > 0:
+                for p, s in zip(params, scale):
+                    p.add_(torch.randn(p.shape, generator=gen) * temperature * frac * s)
+            params[2].copy_(hand.clamp_qpos(params[2]))
+    with torch.no_grad():
+        rot = rot6d_to_matrix(params[1])
+        e = grasp_energy(hand, sdf, params[0], rot, params[2], weights)
+    return params[0].detach(), rot, params[2].detach(), e
+
+
+def passes(e: dict[str, torch.Tensor], cfg: SynthesisConfig) -> np.ndarray:
+    """Candidates whose penetration, contact distance and self-penetration pass the thresholds."""
+    return ((e["pen"] < cfg.max_pen) & (e["dis"] < cfg.max_dis) & (e["spen"] < cfg.max_spen)).numpy()
+
+
+def synthesize(hand: HandModel, sdf: ObjectSDF, cfg: SynthesisConfig | None = None, weights: EnergyWeights | None = None) -> tuple[Grasps, np.ndarray]:
+    """Optimize `cfg.batch` grasps on one object. Returns (all candidates in the object frame,
+    (B,) bool mask of those passing the energy thresholds)."""
+    cfg = cfg or SynthesisConfig()
+    gen = torch.Generator().manual_seed(cfg.seed)
+    wp, rot, q = initial_poses(hand, sdf, cfg, gen)
+    wp, rot, q, e = optimize(hand, sdf, wp, rot, q, cfg.steps, cfg.lr, cfg.temperature, gen, weights)
+    allg = Grasps(wp.numpy(), rot.numpy(), q.numpy(), e["total"].numpy())
+    return allg, passes(e, cfg)

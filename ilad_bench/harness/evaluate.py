@@ -1,0 +1,79 @@
+"""Evaluation protocol (paper Sec. 5, "Success rate"): deterministic (mean) actions, a fixed list
+of evaluation seeds shared by every method, success when the object ends within 0.1 of the goal.
+
+Trial i resets its environment with seed `seed_base + i`, so two methods evaluated with the same
+`seed_base` face the same objects, initial poses and goals (the task draws those from the reset
+seed). An episode runs until truncation (the task's horizon) or a failure termination; reaching
+the goal does not stop it, so `success_at_end` (the paper's headline) is the success flag at the
+last step and `success_once` whether it was ever set.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ilad_bench.api import Agent, VecEnv
+
+
+def _np(x: Any) -> np.ndarray:
+    if hasattr(x, "detach"):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str, Any]:
+    """Run `trials` episodes of `agent` (deterministic) in `env`, batched by `env.num_envs`.
+
+    Returns the means `success_at_end`, `success_once`, `return` (undiscounted episode return),
+    `episode_len`, and per-trial lists `per_trial` ({seed, success_at_end, success_once, return}).
+    """
+    import torch
+
+    if trials <= 0:
+        raise ValueError("trials must be positive")
+    n_env = int(env.num_envs)
+    horizon = int(env.max_episode_steps)
+    per_trial: list[dict[str, Any]] = []
+    with torch.no_grad():
+        for start in range(0, trials, n_env):
+            seeds = [seed_base + start + j for j in range(n_env)]
+            obs, _ = env.reset(seed=seeds)
+            alive = np.ones(n_env, dtype=bool)
+            at_end = np.zeros(n_env, dtype=bool)
+            once = np.zeros(n_env, dtype=bool)
+            ret = np.zeros(n_env, dtype=np.float64)
+            length = np.zeros(n_env, dtype=np.int64)
+            for _ in range(horizon):
+                action = agent.act(obs, deterministic=True)
+                obs, reward, terminated, truncated, info = env.step(action)
+                success = _np(info["success"]).astype(bool).reshape(n_env)
+                fail = _np(info.get("fail", np.zeros(n_env, dtype=bool))).astype(bool).reshape(n_env)
+                ret += np.where(alive, _np(reward).astype(np.float64).reshape(n_env), 0.0)
+                length += alive
+                once |= success & alive
+                at_end = np.where(alive, success, at_end)
+                done = _np(truncated).astype(bool).reshape(n_env) | (_np(terminated).astype(bool).reshape(n_env) & fail)
+                alive &= ~done
+                if not alive.any():
+                    break
+            for j in range(min(n_env, trials - start)):
+                per_trial.append(
+                    {
+                        "seed": seeds[j],
+                        "success_at_end": bool(at_end[j]),
+                        "success_once": bool(once[j]),
+                        "return": float(ret[j]),
+                        "episode_len": int(length[j]),
+                    }
+                )
+    return {
+        "trials": len(per_trial),
+        "seed_base": int(seed_base),
+        "success_at_end": float(np.mean([t["success_at_end"] for t in per_trial])),
+        "success_once": float(np.mean([t["success_once"] for t in per_trial])),
+        "return": float(np.mean([t["return"] for t in per_trial])),
+        "episode_len": float(np.mean([t["episode_len"] for t in per_trial])),
+        "per_trial": per_trial,
+    }

@@ -1,0 +1,443 @@
+"""One job = (method, variant config, category, seed): prepare, train, evaluate, in a run folder.
+
+Run folder (docs/architecture.md, "Harness"): `<out>/<method>[-<variant>]/<category>/seed<k>/`
+with `config.json` (resolved), `command.txt`, `provenance.json`, `metrics.csv` +
+`metrics.parquet`, `tb/`, `checkpoints/`, `train_done.json` (training returned) and
+`eval_test.json`, the final result, written last and atomically: its presence means done.
+A job run again resumes where it stopped: finished jobs are skipped, an unfinished one restarts
+the method from its newest checkpoint, a trained one goes straight to the final evaluation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import math
+import os
+import random
+import re
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ilad_bench import paths
+from ilad_bench.api import Agent, MethodContext, MethodSpec
+from ilad_bench.errors import IladBenchError, unknown_choice
+from ilad_bench.harness import provenance
+from ilad_bench.harness.evaluate import evaluate
+from ilad_bench.harness.store import FileCheckpointStore, MetricsLogger
+from ilad_bench.io import atomic_write_json, atomic_write_text, hash_json, read_json
+from ilad_bench.profiles import method_config
+
+#: Table names of the built-in methods (paper Tab. 1); a plugin is shown by its name.
+DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD"}
+#: The paper's demo settings; runs with other demo settings carry them in their label.
+PAPER_DEMOS = {"num": 100, "planner": "cem", "grasp_pose": True, "delta": 0.06}
+RESULT_FILE = "eval_test.json"
+SPLIT_SEED_OFFSET = {"test": 0, "train": 500_000}
+
+
+def categories() -> tuple[str, ...]:
+    """The task categories (ilad_bench.assets.categories.CATEGORIES)."""
+    from ilad_bench.assets.categories import CATEGORIES
+
+    return CATEGORIES
+
+
+def check_categories(names: list[str]) -> list[str]:
+    """Expand `all` and check every category name (IladBenchError listing the known ones)."""
+    known = categories()
+    if not names or names == ["all"]:
+        return list(known)
+    for n in names:
+        if n not in known:
+            raise unknown_choice("category", n, known)
+    return list(dict.fromkeys(names))
+
+
+def resolve_method(ref: str) -> MethodSpec:
+    """A method by registry name (`ilad_bench.methods.load_method`) or as "module:object"
+    (a plugin under development that is not installed as an entry point yet)."""
+    if ":" in ref:
+        mod, _, attr = ref.partition(":")
+        try:
+            obj = getattr(importlib.import_module(mod), attr)
+        except (ImportError, AttributeError) as e:
+            raise IladBenchError(f"cannot import method {ref!r}: {e}") from e
+        if not isinstance(obj, MethodSpec):
+            raise IladBenchError(f"{ref!r} is a {type(obj).__name__}, not an ilad_bench.api.MethodSpec")
+        return obj
+    try:
+        from ilad_bench.methods import load_method
+    except ImportError as e:
+        raise IladBenchError(f"not available yet: the method registry ilad_bench.methods ({e})") from e
+    return load_method(ref)
+
+
+def demo_variant(prof: dict[str, Any], count: bool = True) -> list[str]:
+    """Label parts for demo settings that differ from the paper's ("large" = 1000 demos, unless
+    `count` is false; Tab. 3's "RRT demos", "w/o grasp poses", "delta=0.1")."""
+    d = prof["demos"]
+    parts = []
+    if not count:
+        pass
+    elif d["num"] == 1000:
+        parts.append("large")
+    elif d["num"] != PAPER_DEMOS["num"]:
+        parts.append(f"{d['num']} demos")
+    if d["planner"] != PAPER_DEMOS["planner"]:
+        parts.append(f"{str(d['planner']).upper()} demos")
+    if not d["grasp_pose"]:
+        parts.append("w/o grasp poses")
+    if not math.isclose(float(d["delta"]), PAPER_DEMOS["delta"]):
+        parts.append(f"delta={float(d['delta']):g}")
+    return parts
+
+
+def variant_label(spec: MethodSpec, cfg: Any, prof: dict[str, Any]) -> str:
+    """The full variant: the method's own (`spec.variant(cfg)`, e.g. "T=20, large") then the demo
+    settings; the demo count only when the config has no `num_demos` field to label it itself."""
+    parts = [p.strip() for p in str(spec.variant(cfg) or "").split(",") if p.strip()]
+    if spec.needs_demos(cfg):
+        own_count = "num_demos" in {f.name for f in dataclasses.fields(cfg)}
+        parts += [p for p in demo_variant(prof, count=not own_count) if p not in parts]
+    return ", ".join(parts)
+
+
+def row_label(method: str, variant: str) -> str:
+    """Table row: display name plus variant in parentheses, e.g. "ILAD (T=20, large)"."""
+    name = DISPLAY_NAMES.get(method, method)
+    return f"{name} ({variant})" if variant else name
+
+
+def slug(text: str) -> str:
+    """Folder-safe form of a variant label ("T=20, large" -> "t20-large")."""
+    text = text.replace("=", "").replace("'", "p").replace("/", "")
+    return re.sub(r"[^a-z0-9.]+", "-", text.lower()).strip("-")
+
+
+@dataclasses.dataclass
+class Job:
+    """Everything a worker needs to run one job (picklable, for process pools and Ray)."""
+
+    method: str
+    """Method reference: registry name or "module:object"."""
+    category: str
+    seed: int
+    profile: dict[str, Any]
+    """Resolved profile (overrides applied)."""
+    out: str
+    """Root of the run folders."""
+    command: str = ""
+    """The command line that made the job (for command.txt)."""
+
+    def resolve(self) -> tuple[MethodSpec, Any, str, Path]:
+        """(spec, method config, variant label, run folder)."""
+        spec = resolve_method(self.method)
+        cfg = build_config(spec, self.profile)
+        variant = variant_label(spec, cfg, self.profile)
+        folder = spec.name + (f"-{slug(variant)}" if variant else "")
+        return spec, cfg, variant, Path(self.out) / folder / self.category / f"seed{self.seed}"
+
+    @property
+    def name(self) -> str:
+        """Short job name for progress lines."""
+        method = self.method.split(":")[0].split(".")[-1] if ":" in self.method else self.method
+        return f"{method}/{self.category}/seed{self.seed}"
+
+
+def build_config(spec: MethodSpec, prof: dict[str, Any]) -> Any:
+    """The method's config from its defaults and `[method.<name>]`. A `num_demos` field is set
+    from `demos.num` (`--demos N`), the one place the demo count is chosen."""
+    cfg = method_config(spec.config_cls, prof, spec.name)
+    if "num_demos" in {f.name for f in dataclasses.fields(cfg)}:
+        section = prof.get("method", {}).get(spec.name, {})
+        num = int(prof["demos"]["num"])
+        if "num_demos" in section and int(section["num_demos"]) != num:
+            raise IladBenchError(
+                f"method.{spec.name}.num_demos={section['num_demos']} disagrees with demos.num={num}; "
+                "set the demo count with --demos N (or --set demos.num=N) only"
+            )
+        cfg = dataclasses.replace(cfg, num_demos=num)
+    return cfg
+
+
+def is_done(run_dir: Path) -> bool:
+    """Whether `run_dir` holds a readable final result."""
+    try:
+        data = read_json(run_dir / RESULT_FILE)
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and "success_at_end" in data
+
+
+def _lock(path: Path) -> Any:
+    from filelock import FileLock
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return FileLock(str(path))
+
+
+def _import_factory(ref: str) -> Callable[..., Any]:
+    mod, _, attr = ref.partition(":")
+    try:
+        return getattr(importlib.import_module(mod), attr)
+    except (ImportError, AttributeError) as e:
+        raise IladBenchError(f"not available yet: task factory {ref!r} ({type(e).__name__}: {e})") from e
+
+
+def _object_ids(prof: dict[str, Any], category: str) -> tuple[list[str] | None, list[str] | None, dict[str, Any]]:
+    """Train and test object ids (limited by the profile) and the asset hashes; builds missing
+    assets under a lock shared by all jobs. (None, None, {}) when assets are not used."""
+    task = prof["task"]
+    if not task["build_assets"]:
+        return None, None, {}
+    try:
+        from ilad_bench import assets
+    except ImportError as e:
+        raise IladBenchError(f"not available yet: ilad_bench.assets ({e})") from e
+    ids: dict[str, list[str]] = {}
+    hashes: dict[str, Any] = {}
+    for split, limit in (("train", task["train_objects"]), ("test", task["test_objects"])):
+        all_ids = list(assets.object_ids(category, split))
+        chosen = all_ids[: int(limit)] if int(limit) > 0 else all_ids
+        with _lock(paths.cache_dir() / ".locks" / f"{category}-{split}.lock"):
+            objs = assets.load_objects(category, split, object_ids=chosen, build=True)
+        ids[split] = [o.object_id for o in objs]
+        hashes[split] = provenance.hash_assets(objs)
+    return ids["train"], ids["test"], hashes
+
+
+def _make_factory(prof: dict[str, Any], cfg: Any, category: str, object_ids: list[str] | None,
+                  env_kwargs: dict[str, Any] | None = None) -> Any:
+    task = prof["task"]
+    factory = _import_factory(task["factory"])
+    obs_mode = getattr(cfg, "obs_mode", None) or task["obs_mode"]
+    kwargs: dict[str, Any] = {"obs_mode": obs_mode, "backend": task["backend"]}
+    if object_ids is not None:
+        kwargs["object_ids"] = object_ids
+    if env_kwargs:
+        kwargs["env_kwargs"] = env_kwargs
+    return factory(category, **kwargs)
+
+
+def make_tasks(prof: dict[str, Any], cfg: Any, category: str, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The job's task factories on its train and test objects (building missing assets):
+    {"train": factory, "test": factory, "train_ids", "test_ids", "asset_hashes"}."""
+    train_ids, test_ids, hashes = _object_ids(prof, category)
+    return {
+        "train": _make_factory(prof, cfg, category, train_ids, env_kwargs),
+        "test": _make_factory(prof, cfg, category, test_ids, env_kwargs),
+        "train_ids": train_ids,
+        "test_ids": test_ids,
+        "asset_hashes": hashes,
+    }
+
+
+def job_from_run_dir(run_dir: Path) -> Job:
+    """Rebuild the Job of a run folder from its config.json."""
+    try:
+        config = read_json(Path(run_dir) / "config.json")
+    except (OSError, ValueError) as e:
+        raise IladBenchError(f"{run_dir} is not a run folder (no readable config.json: {e})") from e
+    out = Path(run_dir).resolve().parent.parent.parent
+    return Job(method=config["method_ref"], category=config["category"], seed=int(config["seed"]),
+               profile=config["profile"], out=str(out), command="")
+
+
+def _demo_path(prof: dict[str, Any], category: str) -> Path:
+    try:
+        from ilad_bench.demos import ensure_demos
+    except ImportError as e:
+        raise IladBenchError(f"not available yet: ilad_bench.demos.ensure_demos ({e})") from e
+    d = prof["demos"]
+    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}"
+    with _lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
+        return Path(
+            ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
+                         delta=float(d["delta"]), profile=d["profile"], workers=int(d["workers"]))
+        )
+
+
+def _load_demos(path: Path) -> Any:
+    from ilad_bench.demos import load_dataset
+
+    return load_dataset(path)
+
+
+class _Progress:
+    """Plain progress lines for one job: iteration, rate, current success, time left."""
+
+    def __init__(self, job: Job, logger: MetricsLogger, total: int | None, every_s: float):
+        self.job, self.logger, self.total, self.every_s = job, logger, total, every_s
+        self.t0 = time.monotonic()
+        self.first_it: int | None = None
+        self.last_print = 0.0
+        self.success: float | None = None
+
+    def update(self, it: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if self.first_it is None:
+            self.first_it = it - 1
+        if not force and now - self.last_print < self.every_s:
+            return
+        self.last_print = now
+        done = it - self.first_it
+        rate = done / max(now - self.t0, 1e-9)
+        total = f"/{self.total}" if self.total else ""
+        eta = ""
+        if self.total and rate > 0:
+            eta = f"  left ~{_fmt_s((self.total - it) / rate)}"
+        succ = "" if self.success is None else f"  train success {self.success:.2f}"
+        self.logger.info(f"it {it}{total}  {rate * 60:.1f} it/min{succ}{eta}")
+
+
+def _fmt_s(s: float) -> str:
+    s = max(0, int(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Run one job to completion (or skip it when done); return a summary dict with `status`
+    ("done", "skipped" or "failed"), `run_dir` and, when finished, `success_at_end`."""
+    try:
+        return _run_job(job)
+    except Exception as e:  # noqa: BLE001 - a failed job must not stop the sweep
+        return {"job": job.name, "status": "failed", "error": f"{type(e).__name__}: {e}",
+                "traceback": traceback.format_exc()}
+
+
+def _run_job(job: Job) -> dict[str, Any]:
+    spec, cfg, variant, run_dir = job.resolve()
+    summary = {"job": job.name, "run_dir": str(run_dir)}
+    if is_done(run_dir):
+        res = read_json(run_dir / RESULT_FILE)
+        return {**summary, "status": "skipped", "success_at_end": res["success_at_end"]}
+    prof = job.profile
+    h = prof["harness"]
+    config = {
+        "method": spec.name,
+        "method_ref": job.method,
+        "variant": variant,
+        "label": row_label(spec.name, variant),
+        "category": job.category,
+        "seed": job.seed,
+        "profile": prof,
+        "method_config": dataclasses.asdict(cfg),
+    }
+    config_hash = hash_json(config)
+    cfg_file = run_dir / "config.json"
+    if cfg_file.exists():
+        try:
+            old = read_json(cfg_file)
+        except ValueError:
+            old = None
+        if old is not None and old.get("config_hash") != config_hash:
+            raise IladBenchError(
+                f"{run_dir} holds a run with a different configuration; use another --out, or delete the folder to restart it"
+            )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(cfg_file, {**config, "config_hash": config_hash})
+    atomic_write_text(run_dir / "command.txt", job.command + "\n")
+
+    import torch
+
+    torch.set_num_threads(int(h["torch_threads"]))
+    random.seed(job.seed)
+    np.random.seed(job.seed)
+    torch.manual_seed(job.seed)
+    rng = np.random.default_rng(job.seed)
+
+    tasks = make_tasks(prof, cfg, job.category)
+    train_task, test_task, test_ids = tasks["train"], tasks["test"], tasks["test_ids"]
+    demo_path = _demo_path(prof, job.category) if spec.needs_demos(cfg) else None
+    atomic_write_json(
+        run_dir / "provenance.json",
+        provenance.collect(job.method, spec, assets=tasks["asset_hashes"],
+                           demos=None if demo_path is None else {"path": str(demo_path), "sha256": provenance.hash_path(demo_path)}),
+    )
+
+    store0 = FileCheckpointStore(run_dir, keep=int(h["keep_checkpoints"]))
+    found = store0.load_latest()
+    resume_it = None if found is None else found[0]
+    elapsed_before = 0.0 if found is None else float(found[2].get("elapsed_s", 0.0))
+    del found
+    # checkpoint c = c iterations done: rows of iterations >= c came from a killed attempt and
+    # are redone (api.CheckpointStore)
+    logger = MetricsLogger(run_dir, prefix=f"[{job.name}] ", resume_after=-1 if resume_it is None else resume_it - 1)
+    store = FileCheckpointStore(run_dir, keep=int(h["keep_checkpoints"]), rng=rng, logger=logger, elapsed_s=elapsed_before)
+    progress = _Progress(job, logger, getattr(cfg, "iterations", None), float(h["progress_every_s"]))
+    if resume_it is not None:
+        logger.info(f"resuming from checkpoint of iteration {resume_it}")
+
+    num_envs = int(prof["task"]["num_envs"])
+    eval_seed = int(h["eval_seed"])
+    state = {"last_it": None, "last_agent": None, "evaluated": set()}
+    train_env: list[Any] = []
+
+    def eval_train(it: int, agent: Agent) -> None:
+        if not train_env:
+            train_env.append(train_task.make(num_envs, split="train", seed=eval_seed))
+        res = evaluate(agent, train_env[0], int(h["eval_train_trials"]), eval_seed + SPLIT_SEED_OFFSET["train"])
+        logger.scalars(it, {f"eval_train/{k}": res[k] for k in ("success_at_end", "success_once", "return")})
+        progress.success = res["success_at_end"]
+        state["evaluated"].add(it)
+
+    def report(it: int, metrics: dict[str, float], agent: Agent) -> None:
+        logger.scalars(it, {f"train/{k}": v for k, v in metrics.items()})
+        logger.scalars(it, {"time/elapsed_s": store.elapsed_s()})
+        state["last_it"], state["last_agent"] = it, agent
+        every = int(h["eval_every"])
+        if every > 0 and it % every == 0:
+            eval_train(it, agent)
+            progress.update(it, force=True)
+        else:
+            progress.update(it)
+
+    device = "cuda" if str(prof["task"]["backend"]).startswith("physx_cuda") else "cpu"
+    ctx = MethodContext(task=train_task, seed=job.seed, rng=rng, logger=logger, checkpoints=store, run_dir=run_dir,
+                        load_demos=(lambda: _load_demos(demo_path)) if demo_path is not None else None,
+                        report=report, device=device)
+    try:
+        done_file = run_dir / "train_done.json"
+        if not done_file.exists():
+            spec.train(cfg, ctx)
+            if state["last_it"] is not None and int(h["eval_every"]) > 0 and state["last_it"] not in state["evaluated"]:
+                eval_train(state["last_it"], state["last_agent"])
+            logger.flush()
+            latest_its = store.iterations()
+            atomic_write_json(done_file, {"iteration": latest_its[-1] if latest_its else None, "train_wall_s": store.elapsed_s()})
+        train_wall = float(read_json(done_file).get("train_wall_s", 0.0))
+        final = store.load_latest()
+        if final is None:
+            raise IladBenchError(f"method {spec.name!r} finished training without saving a checkpoint (ctx.checkpoints.save)")
+        it, ckpt_state, _ = final
+        agent = spec.load_agent(cfg, ckpt_state, ctx)
+        t0 = time.monotonic()
+        env = test_task.make(num_envs, split="test", seed=eval_seed)
+        try:
+            res = evaluate(agent, env, int(h["eval_trials"]), eval_seed + SPLIT_SEED_OFFSET["test"])
+        finally:
+            env.close()
+        result = {
+            **{k: config[k] for k in ("method", "variant", "label", "category", "seed")},
+            "profile": prof["profile"],
+            "split": "test",
+            "iteration": it,
+            "test_objects": test_ids,
+            "train_wall_s": train_wall,
+            "eval_wall_s": time.monotonic() - t0,
+            "config_hash": config_hash,
+            **res,
+        }
+        atomic_write_json(run_dir / RESULT_FILE, result)
+        logger.info(f"done: test success_at_end {res['success_at_end']:.2f}, success_once {res['success_once']:.2f} "
+                    f"({res['trials']} trials, train {_fmt_s(train_wall)})")
+    finally:
+        for e in train_env:
+            e.close()
+        logger.close()
+    return {**summary, "status": "done", "success_at_end": result["success_at_end"], "train_wall_s": train_wall}

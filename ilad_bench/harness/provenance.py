@@ -1,0 +1,99 @@
+"""Provenance of a run: git revision (and whether the tree was dirty), versions of the suite, its
+dependencies and the method plugin's distribution, the machine, hashes of assets and demos."""
+
+from __future__ import annotations
+
+import importlib.metadata as md
+import os
+import platform
+import socket
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, Iterable
+
+from ilad_bench.api import MethodSpec
+from ilad_bench.io import hash_json, sha256_file
+from ilad_bench.paths import REPO_ROOT
+
+DEPENDENCIES = ("ilad-bench", "torch", "mani-skill", "sapien", "numpy", "gymnasium", "coacd", "trimesh", "scipy", "rliable")
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return md.version(dist)
+    except md.PackageNotFoundError:
+        return None
+
+
+def git_revision(root: Path = REPO_ROOT) -> dict[str, Any]:
+    """{"revision": sha or None, "dirty": bool or None} of the suite's checkout."""
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        st = subprocess.run(["git", "-C", str(root), "status", "--porcelain"], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return {"revision": None, "dirty": None}
+    if rev.returncode != 0:
+        return {"revision": None, "dirty": None}
+    return {"revision": rev.stdout.strip(), "dirty": bool(st.stdout.strip()) if st.returncode == 0 else None}
+
+
+def plugin_distribution(ref: str, spec: MethodSpec) -> dict[str, Any]:
+    """Distribution name and version that provides the method (entry point, or the module)."""
+    if ":" not in ref:
+        try:
+            from ilad_bench.methods import available
+
+            entry = available().get(ref)
+            if entry is not None:
+                return {"name": getattr(entry, "dist", None), "version": getattr(entry, "version", None)}
+        except ImportError:
+            pass
+    module = getattr(spec.train, "__module__", None)
+    top = (module or "").split(".")[0]
+    dists = md.packages_distributions().get(top, [])
+    if dists:
+        return {"name": dists[0], "version": _version(dists[0]), "module": module}
+    return {"name": None, "version": None, "module": module}
+
+
+def machine() -> dict[str, Any]:
+    """Host, platform, python and CPU count."""
+    return {
+        "host": socket.gethostname(),
+        "platform": platform.platform(),
+        "python": sys.version.split()[0],
+        "cpus": os.cpu_count(),
+    }
+
+
+def hash_path(path: Path) -> str:
+    """SHA-256 over a file, or over every file below a folder (relative names included); a
+    dataset file's sidecars with the same stem (e.g. `.json` beside `.h5`) are included."""
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(p for p in path.rglob("*") if p.is_file() and not p.name.startswith("."))
+        return hash_json([(str(p.relative_to(path)), sha256_file(p)) for p in files])
+    files = sorted(p for p in path.parent.glob(path.stem + ".*") if p.is_file()) or [path]
+    return hash_json([(p.name, sha256_file(p)) for p in files])
+
+
+def hash_assets(objects: Iterable[Any]) -> dict[str, Any]:
+    """Per-object hash of the visual and collision meshes, and one hash over all of them."""
+    per = {}
+    for o in objects:
+        files = [o.visual_mesh, *o.collision_meshes]
+        per[o.object_id] = hash_json([sha256_file(f) for f in files])
+    return {"objects": per, "sha256": hash_json(per)}
+
+
+def collect(ref: str, spec: MethodSpec, *, assets: dict[str, Any], demos: dict[str, Any] | None) -> dict[str, Any]:
+    """The provenance.json of a run folder."""
+    return {
+        "git": git_revision(),
+        "versions": {d: _version(d) for d in DEPENDENCIES},
+        "plugin": {"method": spec.name, "ref": ref, **plugin_distribution(ref, spec)},
+        "machine": machine(),
+        "assets": assets,
+        "demos": demos,
+    }

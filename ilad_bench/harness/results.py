@@ -1,0 +1,97 @@
+"""Reading finished results out of run folders. Unfinished, partial or corrupt folders are
+skipped with a warning; nothing half-written is ever read as a result."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from ilad_bench.harness.job import RESULT_FILE
+from ilad_bench.io import read_json
+
+REQUIRED = {"method": str, "label": str, "category": str, "seed": int, "success_at_end": float, "success_once": float}
+
+
+@dataclasses.dataclass(frozen=True)
+class Result:
+    """One finished job's test result."""
+
+    method: str
+    variant: str
+    label: str
+    category: str
+    seed: int
+    profile: str
+    success_at_end: float
+    success_once: float
+    trials: int
+    train_wall_s: float
+    run_dir: Path
+
+    def metric(self, name: str) -> float:
+        """`success_at_end` or `success_once`."""
+        return float(getattr(self, name))
+
+
+def _check(data: Any) -> str | None:
+    if not isinstance(data, dict):
+        return "not a JSON object"
+    for k, t in REQUIRED.items():
+        v = data.get(k)
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) if t is float else isinstance(v, t)
+        if not ok:
+            return f"field {k!r} missing or not {t.__name__}"
+    for k in ("success_at_end", "success_once"):
+        if not 0.0 <= float(data[k]) <= 1.0:
+            return f"{k} = {data[k]} outside [0, 1]"
+    return None
+
+
+def load_result(run_dir: Path) -> Result:
+    """The result of one run folder (ValueError when it is missing, unreadable or malformed)."""
+    path = Path(run_dir) / RESULT_FILE
+    try:
+        data = read_json(path)
+    except OSError as e:
+        raise ValueError(f"no {RESULT_FILE} ({e.strerror})") from e
+    except ValueError as e:
+        raise ValueError(f"corrupt {RESULT_FILE}: {e}") from e
+    problem = _check(data)
+    if problem:
+        raise ValueError(f"malformed {RESULT_FILE}: {problem}")
+    return Result(
+        method=data["method"], variant=str(data.get("variant", "")), label=data["label"], category=data["category"],
+        seed=int(data["seed"]), profile=str(data.get("profile", "")), success_at_end=float(data["success_at_end"]),
+        success_once=float(data["success_once"]), trials=int(data.get("trials", 0)),
+        train_wall_s=float(data.get("train_wall_s", 0.0)), run_dir=Path(run_dir),
+    )
+
+
+def run_dirs(root: Path) -> list[Path]:
+    """Every run folder below `root` (a folder holding config.json or eval_test.json)."""
+    root = Path(root)
+    found = {p.parent for name in ("config.json", RESULT_FILE) for p in root.rglob(name)}
+    return sorted(found)
+
+
+def collect(root: Path) -> tuple[list[Result], list[str]]:
+    """Finished results below `root`, and one warning line per skipped folder (unfinished,
+    corrupt, or a duplicate of the same profile, label, category and seed)."""
+    out: list[Result] = []
+    skipped: list[str] = []
+    seen: set[tuple[str, str, str, int]] = set()
+    for d in run_dirs(root):
+        try:
+            r = load_result(d)
+        except ValueError as e:
+            kind = "unfinished" if f"no {RESULT_FILE}" in str(e) else "corrupt"
+            skipped.append(f"skipping {kind} run folder {d}: {e}")
+            continue
+        key = (r.profile, r.label, r.category, r.seed)
+        if key in seen:
+            skipped.append(f"skipping duplicate result {d} ({r.label}, {r.category}, seed {r.seed})")
+            continue
+        seen.add(key)
+        out.append(r)
+    return out, skipped

@@ -1,0 +1,174 @@
+"""Networks of the shared learning core: PointNet encoder, Gaussian policy, value baseline, Q critic.
+
+Architecture as in the paper (Sec. 3.3 and supplementary Tab. "hyper-parameters") and, where the
+paper is silent, the authors' released code (see `/work/shared/reference/ilad-facts.md`):
+
+* PointNet: per-point shared MLP (1-D convolutions with kernel 1), batch norm + ReLU, max-pool over
+  points. The paper lists widths (1024, 512, 32); the authors' code uses 3-16-32-32. Configurable.
+* Policy: MLP (32, 32) with tanh on `[state, embedding]`, a state-independent log std (init 0.0).
+* Value baseline V(s) and critic Q(s, a): 2-layer MLPs (128, 128) on normalized observations plus
+  time features (authors' code / mjrl's `MLPBaseline`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+from torch import nn
+
+
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: type[nn.Module] = nn.Tanh) -> nn.Sequential:
+    """A plain MLP `in_dim -> hidden... -> out_dim` with `activation` between layers."""
+    layers: list[nn.Module] = []
+    d = in_dim
+    for h in hidden:
+        layers += [nn.Linear(d, h), activation()]
+        d = h
+    layers.append(nn.Linear(d, out_dim))
+    return nn.Sequential(*layers)
+
+
+class PointNetEncoder(nn.Module):
+    """PointNet (Qi et al. 2017) without the transform nets: shared per-point MLP, max-pool.
+
+    Input (B, N, 3) points, output (B, widths[-1]) embedding.
+    """
+
+    def __init__(self, widths: Sequence[int] = (1024, 512, 32), batch_norm: bool = True) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        d = 3
+        for w in widths:
+            layers.append(nn.Conv1d(d, w, kernel_size=1))
+            if batch_norm:
+                layers.append(nn.BatchNorm1d(w))
+            layers.append(nn.ReLU())
+            d = w
+        self.net = nn.Sequential(*layers)
+        self.out_dim = int(widths[-1])
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """Embed a batch of point clouds (B, N, 3) -> (B, out_dim)."""
+        x = self.net(points.transpose(1, 2))  # (B, C, N)
+        return x.max(dim=2).values
+
+
+class GaussianPolicy(nn.Module):
+    """pi_theta(a | s) = N(mu_theta(s, e), diag(exp(log_std))^2), theta = {theta_pc, theta_p}.
+
+    `encoder` (theta_pc) is the PointNet or None for state-only policies; `mlp` and `log_std` are
+    theta_p, the parameters the policy gradient updates (Sec. 3.3, "Joint learning").
+    """
+
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        hidden: Sequence[int] = (32, 32),
+        init_log_std: float = 0.0,
+        encoder: PointNetEncoder | None = None,
+    ) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.state_dim = state_dim
+        self.action_dim = action_dim
+        feat = state_dim + (encoder.out_dim if encoder is not None else 0)
+        self.mlp = mlp(feat, hidden, action_dim, nn.Tanh)
+        self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
+
+    def policy_parameters(self) -> list[nn.Parameter]:
+        """theta_p: the MLP and the log std (what the policy-gradient step changes)."""
+        return list(self.mlp.parameters()) + [self.log_std]
+
+    def encoder_parameters(self) -> list[nn.Parameter]:
+        """theta_pc: the PointNet's parameters (empty for a state-only policy)."""
+        return [] if self.encoder is None else list(self.encoder.parameters())
+
+    def features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """[state, PointNet(points)] (or just the state), the MLP's input."""
+        state = obs["state"].float()
+        if self.encoder is None:
+            return state
+        emb = self.encoder(obs["object_pointcloud"].float())
+        return torch.cat([state, emb], dim=-1)
+
+    def mean_from_features(self, feats: torch.Tensor) -> torch.Tensor:
+        """Action mean from precomputed features."""
+        return self.mlp(feats)
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Action mean mu_theta(s) (used by BC, Eq. 2, and deterministic acting)."""
+        return self.mlp(self.features(obs))
+
+
+def gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """log N(actions; mean, diag(exp(log_std))^2), summed over action dims -> (B,)."""
+    z = (actions - mean) * torch.exp(-log_std)
+    return -0.5 * (z**2).sum(-1) - log_std.sum(-1) - 0.5 * actions.shape[-1] * math.log(2 * math.pi)
+
+
+def gaussian_kl(mean_old: torch.Tensor, log_std_old: torch.Tensor, mean_new: torch.Tensor, log_std_new: torch.Tensor) -> torch.Tensor:
+    """KL(N_old || N_new) per sample (B,), diagonal Gaussians."""
+    var_old = torch.exp(2 * log_std_old)
+    var_new = torch.exp(2 * log_std_new)
+    kl = log_std_new - log_std_old + (var_old + (mean_old - mean_new) ** 2) / (2 * var_new) - 0.5
+    return kl.sum(-1)
+
+
+class RunningNormalizer(nn.Module):
+    """Running mean / std of observations (Chan et al. parallel update), stored as buffers so it
+    checkpoints with the module."""
+
+    def __init__(self, dim: int, clip: float = 10.0) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.clip = clip
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Fold a batch (B, dim) into the running statistics."""
+        x = x.double().reshape(-1, self.mean.shape[0])
+        n = x.shape[0]
+        if n == 0:
+            return
+        bm, bv = x.mean(0), x.var(0, unbiased=False)
+        tot = self.count + n
+        delta = bm - self.mean
+        self.mean += delta * n / tot
+        self.var.copy_((self.var * self.count + bv * n + delta**2 * self.count * n / tot) / tot)
+        self.count.copy_(tot)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalize and clip x."""
+        y = (x.double() - self.mean) / torch.sqrt(self.var + 1e-8)
+        return y.clamp(-self.clip, self.clip).to(x.dtype if x.is_floating_point() else torch.float32)
+
+
+def time_features(t: torch.Tensor, horizon: int) -> torch.Tensor:
+    """Time features [t, t^2, t^3] with t scaled to [0, 1] by the horizon (mjrl's baseline)."""
+    tt = (t.float() / max(horizon, 1)).unsqueeze(-1)
+    return torch.cat([tt, tt**2, tt**3], dim=-1)
+
+
+class ValueBaseline(nn.Module):
+    """V(s, t): MLP (128, 128) on [normalized state, time features] (authors' code)."""
+
+    def __init__(self, state_dim: int, horizon: int, hidden: Sequence[int] = (128, 128), action_dim: int = 0) -> None:
+        super().__init__()
+        self.norm = RunningNormalizer(state_dim)
+        self.horizon = horizon
+        self.action_dim = action_dim
+        self.net = mlp(state_dim + 3 + action_dim, hidden, 1, nn.ReLU)
+
+    def forward(self, state: torch.Tensor, t: torch.Tensor, action: torch.Tensor | None = None) -> torch.Tensor:
+        """Predicted discounted return (B,)."""
+        parts = [self.norm(state.float()), time_features(t, self.horizon)]
+        if self.action_dim:
+            if action is None:
+                raise ValueError("this critic is Q(s, a): pass the action")
+            parts.append(action.float())
+        return self.net(torch.cat(parts, dim=-1)).squeeze(-1)

@@ -1,0 +1,119 @@
+"""Natural policy gradient / TRPO step as in the authors' code (ilad-facts.md, "Policy update").
+
+g  = grad of the surrogate (Eq. 1 of the paper, or plain policy gradient),
+x  = F^-1 g by conjugate gradient (10 iterations, damping 1e-4) with Fisher-vector products from
+     the Hessian of the mean KL (Schulman et al. 2015, TRPO, Appendix C),
+step = sqrt(2 delta / x^T F x) x, then a backtracking line search that halves the step until the
+     mean KL is at most delta and the surrogate does not decrease (TRPO Sec. 6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Sequence
+
+import torch
+from torch import nn
+from torch.nn.utils import parameters_to_vector, vector_to_parameters
+
+
+@dataclasses.dataclass
+class NPGConfig:
+    """Natural policy gradient (TRPO-style) update."""
+
+    kl_target: float = 0.01
+    """KL target delta of each step (authors' code: 0.01)."""
+    cg_iters: int = 10
+    """Conjugate-gradient iterations for F^-1 g."""
+    cg_damping: float = 1e-4
+    """Damping added to the Fisher matrix: (F + damping I) x = g."""
+    max_backtracks: int = 10
+    """Line-search halvings before the step is rejected."""
+    backtrack_ratio: float = 0.5
+    """Step shrink factor per line-search try."""
+    gamma: float = 0.995
+    """Discount factor."""
+    gae_lambda: float = 0.97
+    """GAE lambda."""
+
+
+def conjugate_gradient(
+    Avp: Callable[[torch.Tensor], torch.Tensor], b: torch.Tensor, iters: int = 10, tol: float = 1e-10
+) -> torch.Tensor:
+    """Solve A x = b for symmetric positive-definite A given only v -> A v (Hestenes-Stiefel)."""
+    x = torch.zeros_like(b)
+    r = b.clone()
+    p = b.clone()
+    rr = r @ r
+    for _ in range(iters):
+        if rr <= tol:
+            break
+        Ap = Avp(p)
+        alpha = rr / (p @ Ap)
+        x += alpha * p
+        r -= alpha * Ap
+        rr_new = r @ r
+        p = r + (rr_new / rr) * p
+        rr = rr_new
+    return x
+
+
+def flat_grad(y: torch.Tensor, params: Sequence[nn.Parameter], **kw) -> torch.Tensor:
+    """d y / d params as one flat vector (zeros for parameters y does not depend on)."""
+    grads = torch.autograd.grad(y, list(params), allow_unused=True, **kw)
+    return torch.cat([(g if g is not None else torch.zeros_like(p)).reshape(-1) for g, p in zip(grads, params)])
+
+
+def fisher_vector_product(
+    kl_fn: Callable[[], torch.Tensor], params: Sequence[nn.Parameter], damping: float
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """v -> (F + damping I) v with F the Hessian of the mean KL(old || current) at current = old."""
+    kl = kl_fn()
+    grad_kl = flat_grad(kl, params, create_graph=True)
+
+    def fvp(v: torch.Tensor) -> torch.Tensor:
+        hv = flat_grad(grad_kl @ v, params, retain_graph=True)
+        return hv + damping * v
+
+    return fvp
+
+
+def npg_step(
+    params: Sequence[nn.Parameter],
+    surrogate_fn: Callable[[], torch.Tensor],
+    kl_fn: Callable[[], torch.Tensor],
+    cfg: NPGConfig,
+) -> dict[str, float]:
+    """Take one natural-gradient step on `params` that maximizes `surrogate_fn` within KL `cfg.kl_target`.
+
+    `surrogate_fn()` evaluates the surrogate at the current parameters (importance ratio against
+    the fixed pre-step policy); `kl_fn()` the mean KL(pre-step || current). Parameters are left at
+    the accepted step, or unchanged if no step within the line search satisfies both conditions.
+    Returns diagnostics: surrogate improvement, KL, step fraction, gradient norm.
+    """
+    params = list(params)
+    old = parameters_to_vector(params).detach().clone()
+    surr_before = surrogate_fn()
+    g = flat_grad(surr_before, params).detach()
+    surr_before = float(surr_before.detach())
+    stats = {"grad_norm": float(g.norm()), "kl": 0.0, "surrogate_gain": 0.0, "step_fraction": 0.0}
+    if not torch.isfinite(g).all() or float(g.norm()) == 0.0:
+        return stats
+    fvp = fisher_vector_product(kl_fn, params, cfg.cg_damping)
+    x = conjugate_gradient(fvp, g, cfg.cg_iters)
+    xFx = float(x @ fvp(x))
+    if not (xFx > 0.0):
+        return stats
+    full_step = (2.0 * cfg.kl_target / xFx) ** 0.5 * x
+    frac = 1.0
+    with torch.no_grad():
+        for _ in range(cfg.max_backtracks):
+            vector_to_parameters(old + frac * full_step, params)
+            kl = float(kl_fn())
+            gain = float(surrogate_fn()) - surr_before
+            if kl <= cfg.kl_target and gain >= 0.0 and torch.isfinite(torch.tensor(kl)):
+                stats.update(kl=kl, surrogate_gain=gain, step_fraction=frac)
+                return stats
+            frac *= cfg.backtrack_ratio
+        vector_to_parameters(old, params)
+    return stats

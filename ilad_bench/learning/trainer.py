@@ -1,0 +1,396 @@
+"""The shared training loop of the four methods: rollouts -> (joint learning) -> advantages ->
+natural-gradient step on theta_p with optional demo terms -> baseline (and critic) fit.
+
+The paper's Algorithm 1 is this loop with every option on (ILAD); the other methods switch parts
+off (Sec. 4.1): RL uses the state only; RL+PC adds the PointNet and joint learning; DAPG+PC adds
+BC pre-training and DAPG's demo term; ILAD replaces that term by Eq. 1's second and third terms.
+A method supplies a `TrainerSpec`; the method-specific maths (the demo weights) stay in its file.
+
+Resuming: a checkpoint holds every network, optimizer and normalizer; all randomness of iteration
+k is derived from (ctx.seed, k) (see `rollout.py`), so a killed job resumed from
+`ctx.checkpoints.latest()` ends with exactly the parameters of an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable
+
+import torch
+
+from ilad_bench.api import MethodContext
+from ilad_bench.errors import IladBenchError
+from ilad_bench.learning.bc import BCConfig, bc_pretrain, joint_learning_update
+from ilad_bench.learning.demos import DemoBatch, prepare_demos
+from ilad_bench.learning.gae import discounted_returns, gae_advantages
+from ilad_bench.learning.networks import GaussianPolicy, PointNetEncoder, ValueBaseline, gaussian_kl, gaussian_log_prob
+from ilad_bench.learning.npg import NPGConfig, npg_step
+from ilad_bench.learning.rollout import collect_rollouts, derive_seeds, torch_generator
+
+CHECKPOINT_FORMAT = 1
+
+
+@dataclasses.dataclass
+class PolicyConfig:
+    """Gaussian MLP policy (supplementary Tab. of hyper-parameters)."""
+
+    policy_hidden: tuple[int, ...] = (32, 32)
+    """Hidden widths of the decision-making MLP theta_p (tanh)."""
+    init_log_std: float = 0.0
+    """Initial state-independent log standard deviation."""
+
+
+@dataclasses.dataclass
+class PointNetConfig:
+    """PointNet encoder theta_pc for obs["object_pointcloud"]."""
+
+    pointnet_widths: tuple[int, ...] = (1024, 512, 32)
+    """PointNet per-point widths; the last is the embedding size. Paper: (1024, 512, 32); authors' code: (16, 32, 32)."""
+    pointnet_batch_norm: bool = True
+    """Batch norm after each PointNet per-point layer (authors' code)."""
+
+
+@dataclasses.dataclass
+class BaselineConfig:
+    """Value baseline V(s) (and ILAD's critic Q(s, a)): MLP on normalized state + time features."""
+
+    baseline_hidden: tuple[int, ...] = (128, 128)
+    """Hidden widths of V (and Q) (ReLU)."""
+    baseline_lr: float = 1e-3
+    """Adam learning rate of V (and Q)."""
+    baseline_epochs: int = 2
+    """Epochs of V (and Q) over each iteration's rollouts."""
+    baseline_batch_size: int = 64
+    """Mini-batch size of the V (and Q) fit."""
+
+
+# Method configs are flat (profiles set `method.<name>.<field>`): they inherit the fields of the
+# per-part configs above, and the core functions take the method config as that part's config.
+@dataclasses.dataclass
+class PGConfig(BaselineConfig, NPGConfig, PolicyConfig):
+    """Options every method shares: the rollout budget, the policy and the NPG/TRPO core."""
+
+    iterations: int = 1500
+    """Training iterations (authors' code: 1500)."""
+    trajectories_per_iter: int = 200
+    """Episodes collected per iteration (paper: 200)."""
+    num_envs: int = 10
+    """Parallel environments per rollout round (the task's vector env)."""
+    checkpoint_every: int = 10
+    """Save a checkpoint every this many iterations (and at the end)."""
+
+
+@dataclasses.dataclass
+class PointCloudPGConfig(BCConfig, PointNetConfig, PGConfig):
+    """PGConfig plus the PointNet encoder and its behaviour-cloning options (RL+PC, DAPG+PC, ILAD)."""
+
+
+@dataclasses.dataclass
+class DemoPGConfig(PointCloudPGConfig):
+    """PointCloudPGConfig plus the demonstrations and DAPG's demo weight lambda0 * lambda1^k."""
+
+    num_demos: int = 0
+    """Use only the first N demo trajectories; 0 uses all the harness provides (the profile's
+    [demos] num: the paper's 100, or 1000 for "large"; the harness labels those variants)."""
+    lambda0: float = 0.1
+    """lambda0 of the demo weight lambda0 * lambda1^k (paper supplementary: 0.1)."""
+    lambda1: float = 0.99
+    """lambda1 of the demo weight lambda0 * lambda1^k (paper supplementary: 0.99)."""
+
+
+def demos_label(num_demos: int) -> str:
+    """Variant label part of a demo subset: "" when all demos are used, else "first <n> demos"
+    (the harness adds the dataset's own labels, e.g. "large")."""
+    return "" if num_demos <= 0 else f"first {num_demos} demos"
+
+
+@dataclasses.dataclass
+class DemoTermInputs:
+    """What a method's demo-weight function sees each iteration (all on the demo samples)."""
+
+    iteration: int
+    """k, the policy-update iteration."""
+    log_prob: torch.Tensor
+    """log pi_theta(a | s) of each demo pair under the current policy (M,)."""
+    traj_index: torch.Tensor
+    """Demo trajectory of each pair (M,), in [0, num_trajectories)."""
+    num_trajectories: int
+    advantage: torch.Tensor | None
+    """A_phi(s, a) = Q(s, a) - V(s), divided by the rollout advantages' std (M,); None unless the
+    spec fits a critic."""
+
+
+@dataclasses.dataclass
+class TrainerSpec:
+    """How a method uses the shared loop."""
+
+    method: str
+    use_pointcloud: bool = False
+    """Policy input [state, PointNet(points)] instead of the state alone (the config is then a
+    PointCloudPGConfig)."""
+    joint_learning_interval: int = 0
+    """Update theta_pc by Eq. 2 on the rollouts when k % T == 0; 0 never."""
+    pretrain: bool = False
+    """BC pre-training of the whole policy on the demos before iteration 0."""
+    needs_demos: bool = False
+    """Load the demos (ctx.load_demos) for pre-training and/or the demo term."""
+    num_demos: int = 0
+    """Use the first `num_demos` demo trajectories; 0 all of them."""
+    demo_weights: Callable[[DemoTermInputs], torch.Tensor] | None = None
+    """Per-demo-pair weight of grad log pi in the augmented gradient; None: no demo term."""
+    fit_critic: bool = False
+    """Fit Q(s, a) on rollout returns alongside V(s) (ILAD's A_phi)."""
+
+
+class PolicyAgent:
+    """`ilad_bench.api.Agent` over a `GaussianPolicy`: the mean (deterministic) or a sample, in [-1, 1]."""
+
+    def __init__(self, policy: GaussianPolicy, device: str = "cpu", seed: int = 0) -> None:
+        self.policy = policy
+        self.device = device
+        self._gen = torch_generator(seed, 104729)
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, Any], deterministic: bool = True) -> torch.Tensor:
+        """Batched action for batched observations."""
+        self.policy.eval()
+        keys = ("state", "object_pointcloud") if self.policy.encoder is not None else ("state",)
+        o = {k: torch.as_tensor(obs[k]).to(self.device, torch.float32) for k in keys}
+        mean = self.policy(o)
+        if not deterministic:
+            noise = torch.randn(mean.shape, generator=self._gen).to(self.device)
+            mean = mean + torch.exp(self.policy.log_std) * noise
+        return mean.clamp(-1.0, 1.0)
+
+
+def build_policy(
+    state_dim: int, action_dim: int, policy_cfg: PolicyConfig, pointnet_cfg: PointNetConfig | None, init_seed: int
+) -> GaussianPolicy:
+    """Create the policy with parameters drawn from a generator seeded by `init_seed` only."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(init_seed)
+        enc = PointNetEncoder(pointnet_cfg.pointnet_widths, pointnet_cfg.pointnet_batch_norm) if pointnet_cfg is not None else None
+        policy = GaussianPolicy(state_dim, action_dim, policy_cfg.policy_hidden, policy_cfg.init_log_std, enc)
+    return policy.eval()
+
+
+def policy_from_state(state: dict[str, Any], device: str = "cpu") -> GaussianPolicy:
+    """Rebuild the policy stored in a checkpoint `state` (see `Trainer.state`)."""
+    if state.get("format") != CHECKPOINT_FORMAT:
+        raise IladBenchError(f"checkpoint format {state.get('format')!r} is not {CHECKPOINT_FORMAT}; retrain or use the matching ilad-bench version")
+    pc = PointNetConfig(**state["pointnet_cfg"]) if state["pointnet_cfg"] is not None else None
+    policy = build_policy(state["state_dim"], state["action_dim"], PolicyConfig(**state["policy_cfg"]), pc, 0)
+    policy.load_state_dict(state["policy"])
+    return policy.to(device).eval()
+
+
+def part_config(part: type, cfg: Any) -> dict[str, Any]:
+    """The fields of the per-part config `part` (e.g. PolicyConfig) read from a method config."""
+    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(part)}
+
+
+def _chunked(fn: Callable[[dict[str, torch.Tensor]], torch.Tensor], obs: dict[str, torch.Tensor], chunk: int = 8192) -> torch.Tensor:
+    n = next(iter(obs.values())).shape[0]
+    return torch.cat([fn({k: v[i : i + chunk] for k, v in obs.items()}) for i in range(0, max(n, 1), chunk)], 0)
+
+
+def fit_regression(
+    model: ValueBaseline,
+    opt: torch.optim.Optimizer,
+    inputs: tuple[torch.Tensor, ...],
+    targets: torch.Tensor,
+    cfg: BaselineConfig,
+    generator: torch.Generator,
+) -> float:
+    """Fit `model(*inputs) ~ targets` by MSE with Adam mini-batches; returns the final epoch's loss."""
+    n = targets.shape[0]
+    last = float("nan")
+    for _ in range(cfg.baseline_epochs):
+        perm = torch.randperm(n, generator=generator).to(targets.device)
+        total = 0.0
+        for s in range(0, n, cfg.baseline_batch_size):
+            idx = perm[s : s + cfg.baseline_batch_size]
+            loss = ((model(*(x[idx] for x in inputs)) - targets[idx]) ** 2).mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * idx.numel()
+        last = total / max(n, 1)
+    return last
+
+
+class Trainer:
+    """One (method, config, ctx) training job over the shared loop (see the module docstring)."""
+
+    def __init__(self, cfg: PGConfig, spec: TrainerSpec, ctx: MethodContext) -> None:
+        if spec.use_pointcloud and not isinstance(cfg, PointCloudPGConfig):
+            raise IladBenchError(f"method {spec.method}: use_pointcloud needs a PointCloudPGConfig")
+        if (spec.pretrain or spec.demo_weights is not None) and ctx.load_demos is None:
+            raise IladBenchError(f"method {spec.method} needs demonstrations but the context has no load_demos; the harness must provide it when needs_demos(cfg) is true")
+        if cfg.trajectories_per_iter < 1 or cfg.num_envs < 1 or cfg.iterations < 0:
+            raise IladBenchError("iterations >= 0, trajectories_per_iter >= 1 and num_envs >= 1 are required")
+        self.cfg, self.spec, self.ctx = cfg, spec, ctx
+        self.device = ctx.device
+        self.obs_keys = ("state", "object_pointcloud") if spec.use_pointcloud else ("state",)
+
+    # -- state -----------------------------------------------------------------------------------
+    def _build(self, state_dim: int, action_dim: int, horizon: int) -> None:
+        cfg, spec = self.cfg, self.spec
+        self.state_dim, self.action_dim, self.horizon = state_dim, action_dim, horizon
+        init = derive_seeds(self.ctx.seed, 1, n=3)
+        self.policy = build_policy(state_dim, action_dim, cfg, cfg if spec.use_pointcloud else None, init[0]).to(self.device)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(init[1])
+            self.value = ValueBaseline(state_dim, horizon, cfg.baseline_hidden).to(self.device)
+            torch.manual_seed(init[2])
+            self.critic = ValueBaseline(state_dim, horizon, cfg.baseline_hidden, action_dim=action_dim).to(self.device) if spec.fit_critic else None
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.baseline_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.baseline_lr) if self.critic is not None else None
+
+    def state(self, iteration: int) -> dict[str, Any]:
+        """Everything needed to resume after `iteration` completed iterations (and to act)."""
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "method": self.spec.method,
+            "iteration": iteration,
+            "state_dim": self.state_dim,
+            "action_dim": self.action_dim,
+            "horizon": self.horizon,
+            "policy_cfg": part_config(PolicyConfig, self.cfg),
+            "pointnet_cfg": part_config(PointNetConfig, self.cfg) if self.spec.use_pointcloud else None,
+            "policy": self.policy.state_dict(),
+            "value": self.value.state_dict(),
+            "value_opt": self.value_opt.state_dict(),
+            "critic": self.critic.state_dict() if self.critic is not None else None,
+            "critic_opt": self.critic_opt.state_dict() if self.critic_opt is not None else None,
+        }
+
+    def _load(self, state: dict[str, Any]) -> None:
+        if state.get("format") != CHECKPOINT_FORMAT or state.get("method") != self.spec.method:
+            raise IladBenchError(f"checkpoint in {self.ctx.run_dir} is not a {self.spec.method} checkpoint (format {CHECKPOINT_FORMAT}); use a fresh run folder")
+        if (state["state_dim"], state["action_dim"]) != (self.state_dim, self.action_dim):
+            raise IladBenchError(f"checkpoint dims {state['state_dim']}/{state['action_dim']} do not match the task's {self.state_dim}/{self.action_dim}; use a fresh run folder")
+        self.policy.load_state_dict(state["policy"])
+        self.value.load_state_dict(state["value"])
+        self.value_opt.load_state_dict(state["value_opt"])
+        if self.critic is not None:
+            self.critic.load_state_dict(state["critic"])
+            self.critic_opt.load_state_dict(state["critic_opt"])
+        self.policy.eval()
+
+    # -- the loop --------------------------------------------------------------------------------
+    def run(self) -> None:
+        """Train to `cfg.iterations`, resuming from the latest checkpoint when there is one."""
+        cfg, spec, ctx = self.cfg, self.spec, self.ctx
+        env = ctx.task.make(cfg.num_envs, split="train", seed=ctx.seed)
+        try:
+            obs, _ = env.reset(seed=derive_seeds(ctx.seed, 2, n=int(env.num_envs)))
+            self._build(int(torch.as_tensor(obs["state"]).shape[-1]), int(env.single_action_dim), int(env.max_episode_steps))
+            self.demos: DemoBatch | None = None
+            if spec.needs_demos:
+                self.demos = prepare_demos(ctx.load_demos(), spec.num_demos, self.state_dim, self.action_dim, self.obs_keys, self.device)  # type: ignore[misc]
+            latest = ctx.checkpoints.latest()
+            if latest is not None:
+                self._load(latest[1])
+                start = int(latest[1]["iteration"])
+            else:
+                start = 0
+                if spec.pretrain:
+                    assert self.demos is not None
+                    loss = bc_pretrain(self.policy, self.demos.obs, self.demos.actions, cfg, torch_generator(ctx.seed, 3))  # type: ignore[arg-type]
+                    ctx.logger.info(f"{spec.method}: BC pre-training on {len(self.demos)} demo pairs, final loss {loss:.4f}")
+                    ctx.checkpoints.save(0, self.state(0))
+            agent = PolicyAgent(self.policy, self.device, ctx.seed)
+            for k in range(start, cfg.iterations):
+                metrics = self.iteration(env, k)
+                ctx.report(k, metrics, agent)
+                if (k + 1) % cfg.checkpoint_every == 0 or k + 1 == cfg.iterations:
+                    ctx.checkpoints.save(k + 1, self.state(k + 1))
+        finally:
+            env.close()
+
+    def _features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        with torch.no_grad():
+            self.policy.eval()
+            return _chunked(self.policy.features, obs)
+
+    def iteration(self, env, k: int) -> dict[str, float]:
+        """One iteration k of Algorithm 1; returns its metrics."""
+        cfg, spec, ctx = self.cfg, self.spec, self.ctx
+        t0 = time.perf_counter()
+        batch = collect_rollouts(env, self.policy, cfg.trajectories_per_iter, seed=ctx.seed, iteration=k, device=self.device, obs_keys=self.obs_keys)
+        t_sim = time.perf_counter() - t0
+        gen = torch_generator(ctx.seed, k, 5)
+        obs = batch.flat_obs()
+        acts = batch.flat(batch.actions)
+        metrics: dict[str, float] = {}
+        # Alg. 1 lines 5-6: every T iterations, theta_pc by Eq. 2 on the fresh rollouts.
+        if spec.use_pointcloud and spec.joint_learning_interval > 0 and k % spec.joint_learning_interval == 0:
+            metrics["bc_joint_loss"] = joint_learning_update(self.policy, obs, acts, cfg, gen)  # type: ignore[arg-type]
+        # Advantages A^{pi_theta} by GAE with the current baseline; standardized (DAPG's code).
+        state_bt, t_bt = batch.obs["state"], batch.timesteps()
+        with torch.no_grad():
+            v_bt = self.value(state_bt.reshape(-1, self.state_dim), t_bt.reshape(-1)).reshape(batch.valid.shape)
+        adv_bt = gae_advantages(batch.rewards, v_bt, batch.valid, batch.terminated, cfg.gamma, cfg.gae_lambda)
+        ret_bt = discounted_returns(batch.rewards, batch.valid, cfg.gamma)
+        adv = batch.flat(adv_bt)
+        adv_std = adv.std() if adv.numel() > 1 else torch.ones(())
+        adv_std = torch.clamp(adv_std, min=1e-8)
+        adv = (adv - adv.mean()) / adv_std
+        # Policy-gradient step on theta_p (Eq. 1 or plain PG): the PointNet is frozen here.
+        feats = self._features(obs)
+        log_std = self.policy.log_std
+        with torch.no_grad():
+            mean_old = self.policy.mean_from_features(feats)
+            logp_old = gaussian_log_prob(acts, mean_old, log_std)
+            log_std_old = log_std.detach().clone()
+        demo_w = None
+        if self.demos is not None and spec.demo_weights is not None:
+            d = self.demos
+            dfeats = self._features(d.obs)
+            with torch.no_grad():
+                d_logp_old = gaussian_log_prob(d.actions, self.policy.mean_from_features(dfeats), log_std)
+                a_phi = None
+                if self.critic is not None:
+                    a_phi = (self.critic(d.obs["state"], d.t, d.actions) - self.value(d.obs["state"], d.t)) / adv_std
+                demo_w = spec.demo_weights(DemoTermInputs(k, d_logp_old, d.traj_index, d.num_trajectories, a_phi)).detach()
+            metrics["demo_weight_mean"] = float(demo_w.mean())
+        n_total = adv.numel() + (demo_w.numel() if demo_w is not None else 0)
+
+        def surrogate() -> torch.Tensor:
+            logp = gaussian_log_prob(acts, self.policy.mean_from_features(feats), self.policy.log_std)
+            s = (torch.exp(logp - logp_old) * adv).sum()
+            if demo_w is not None:
+                dl = gaussian_log_prob(self.demos.actions, self.policy.mean_from_features(dfeats), self.policy.log_std)
+                s = s + (torch.exp(dl - d_logp_old) * demo_w).sum()
+            return s / n_total
+
+        def kl() -> torch.Tensor:
+            return gaussian_kl(mean_old, log_std_old, self.policy.mean_from_features(feats), self.policy.log_std).mean()
+
+        metrics.update(npg_step(self.policy.policy_parameters(), surrogate, kl, cfg))
+        # Baseline (and critic) fit on the rollout returns (after the step, as mjrl does).
+        s_flat, t_flat, r_flat = batch.flat(state_bt), batch.flat(t_bt), batch.flat(ret_bt)
+        self.value.norm.update(s_flat)
+        metrics["value_loss"] = fit_regression(self.value, self.value_opt, (s_flat, t_flat), r_flat, cfg, gen)
+        if self.critic is not None:
+            self.critic.norm.update(s_flat)
+            metrics["critic_loss"] = fit_regression(self.critic, self.critic_opt, (s_flat, t_flat, acts), r_flat, cfg, gen)  # type: ignore[arg-type]
+        t_learn = time.perf_counter() - t0 - t_sim
+        ep_ret = (batch.rewards * batch.valid).sum(1)
+        metrics.update(
+            return_mean=float(ep_ret.mean()),
+            success_rate=float(batch.success.float().mean()),
+            episode_length=float(batch.valid.sum(1).float().mean()),
+            env_steps=float(batch.num_steps),
+            log_std_mean=float(self.policy.log_std.detach().mean()),
+            time_sim_s=t_sim,
+            time_learn_s=t_learn,
+        )
+        return metrics
+
+
+def load_policy_agent(cfg: Any, state: dict[str, Any], ctx: MethodContext) -> PolicyAgent:
+    """`MethodSpec.load_agent` shared by the built-in methods: the checkpoint's policy as an Agent."""
+    return PolicyAgent(policy_from_state(state, ctx.device), ctx.device, ctx.seed)

@@ -1,0 +1,280 @@
+"""The floating right Allegro hand: the Allegro URDF and meshes shipped in the mani-skill wheel,
+mounted on a 6-DoF floating base (prismatic x, y, z then revolute x, y, z dummy joints, the way
+the wheel's `floating_ability_hand` does it), 22 DoF in all, registered as the ManiSkill agent
+`floating_allegro_hand_right`.
+
+The floating description is generated (never copied into the repo) by `floating_allegro_urdf()`
+into `ilad_bench.paths.cache_dir()/robots/`, with absolute paths to the wheel's meshes.
+
+Frames. Between the dummy chain and the Allegro `base_link` sits a fixed rotation of +90 deg about
+y, so that at zero base rotation the palm faces down (-z world) and the fingers point along +x
+world: the hand's neutral pose is the top-down grasping pose, far from the Euler singularity.
+A virtual link `palm_center` marks the middle of the palm surface (the "palm" of the paper's
+reward and of the CEM cost); it sits 2 cm in front of the palm plate.
+
+Joint order (qpos, qvel and action order are all the same, see `JOINT_NAMES`):
+  0-2   root_x_axis_joint, root_y_axis_joint, root_z_axis_joint   base translation (m, world)
+  3-5   root_x_rot_joint, root_y_rot_joint, root_z_rot_joint      base rotation, R = Rx Ry Rz (rad)
+  6-21  the 16 finger joints in PhysX's breadth-first order:
+        joint_0.0, 4.0, 8.0, 12.0 (index, middle, ring abduction; thumb rotation),
+        joint_1.0, 5.0, 9.0, 13.0, joint_2.0, 6.0, 10.0, 14.0, joint_3.0, 7.0, 11.0, 15.0.
+  Fingers: index = joints 0-3, middle = 4-7, ring = 8-11, thumb = 12-15.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import sapien
+import torch
+
+from ilad_bench import io, paths
+
+#: Name of the registered ManiSkill agent.
+AGENT_UID = "floating_allegro_hand_right"
+
+#: The 6 dummy base joints, in chain (and qpos) order.
+BASE_JOINT_NAMES: tuple[str, ...] = (
+    "root_x_axis_joint",
+    "root_y_axis_joint",
+    "root_z_axis_joint",
+    "root_x_rot_joint",
+    "root_y_rot_joint",
+    "root_z_rot_joint",
+)
+#: The 16 finger joints in the articulation's (breadth-first) qpos order.
+FINGER_JOINT_NAMES: tuple[str, ...] = tuple(
+    f"joint_{i}.0" for i in (0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15)
+)
+#: All 22 active joints: qpos, qvel and action order.
+JOINT_NAMES: tuple[str, ...] = BASE_JOINT_NAMES + FINGER_JOINT_NAMES
+NUM_DOF = len(JOINT_NAMES)
+
+#: Fingertip links, order: thumb, index, middle, ring.
+FINGERTIP_LINK_NAMES: tuple[str, ...] = ("link_15.0_tip", "link_3.0_tip", "link_7.0_tip", "link_11.0_tip")
+#: Virtual link at the centre of the palm surface.
+PALM_LINK_NAME = "palm_center"
+#: Hand keypoints for the CEM cost ||j_K^r - j^h||^2 (paper Sec. 3.2): the palm centre, then per
+#: finger (thumb, index, middle, ring) the origins of its links 1-3 (the knuckle, middle and
+#: distal joints; each link's origin lies on the joint that moves it) and its fingertip. 17 in all.
+KEYPOINT_LINK_NAMES: tuple[str, ...] = (PALM_LINK_NAME,) + tuple(
+    name
+    for base in (12, 0, 4, 8)  # thumb, index, middle, ring
+    for name in (f"link_{base + 1}.0", f"link_{base + 2}.0", f"link_{base + 3}.0", f"link_{base + 3}.0_tip")
+)
+#: Links whose collision shapes get the high-friction fingertip material (distal phalanges,
+#: tips and the thumb's two outer links).
+FRICTION_LINK_NAMES: tuple[str, ...] = tuple(f"link_{i}.0" for i in (2, 3, 6, 7, 10, 11, 14, 15)) + FINGERTIP_LINK_NAMES
+
+#: Outer links of the thumb and of the other fingers: the only self-collision pairs kept.
+THUMB_OUTER_LINK_NAMES: tuple[str, ...] = ("link_14.0", "link_15.0", "link_15.0_tip")
+FINGER_OUTER_LINK_NAMES: tuple[str, ...] = tuple(
+    n for b in (0, 4, 8) for n in (f"link_{b + 2}.0", f"link_{b + 3}.0", f"link_{b + 3}.0_tip")
+)
+
+#: Neutral rotation between the floating chain and the Allegro base_link: +90 deg about y
+#: (palm down, fingers along +x).
+NEUTRAL_RPY = (0.0, np.pi / 2, 0.0)
+#: Palm centre in the Allegro base_link frame (palm plate surface is at x = 0.0117 m).
+PALM_CENTER_XYZ = (0.03, 0.0, -0.035)
+#: Limits of the floating joints (m for translation, rad for rotation), relative to the root pose.
+BASE_TRANSLATION_LIMIT = 1.0
+BASE_ROTATION_LIMIT = float(np.pi)
+
+_GENERATOR_VERSION = 1
+
+
+def wheel_allegro_urdf() -> Path:
+    """Path of the fixed-base right Allegro URDF inside the installed mani-skill wheel."""
+    from mani_skill import PACKAGE_ASSET_DIR
+
+    return Path(PACKAGE_ASSET_DIR) / "robots" / "allegro" / "allegro_hand_right.urdf"
+
+
+def _floating_urdf_text(src: Path) -> str:
+    """The floating hand's URDF text, built from the wheel's fixed-base URDF at `src`."""
+    tree = ET.parse(src)
+    robot = tree.getroot()
+    robot.set("name", "floating_allegro_hand_right")
+    for mesh in robot.iter("mesh"):  # absolute mesh paths into the wheel
+        mesh.set("filename", str((src.parent / mesh.get("filename")).resolve()))
+    elements = list(robot)
+    for e in elements:
+        robot.remove(e)
+
+    def link(name: str, massless: bool = True) -> ET.Element:
+        el = ET.SubElement(robot, "link", name=name)
+        if massless:  # tiny inertia keeps PhysX happy; gravity is off for the hand anyway
+            inertial = ET.SubElement(el, "inertial")
+            ET.SubElement(inertial, "mass", value="0.01")
+            ET.SubElement(inertial, "inertia", ixx="1e-6", ixy="0", ixz="0", iyy="1e-6", iyz="0", izz="1e-6")
+        return el
+
+    def joint(name: str, kind: str, parent: str, child: str, axis: str | None = None,
+              limit: float | None = None, rpy: str = "0 0 0", xyz: str = "0 0 0") -> None:
+        el = ET.SubElement(robot, "joint", name=name, type=kind)
+        ET.SubElement(el, "origin", rpy=rpy, xyz=xyz)
+        ET.SubElement(el, "parent", link=parent)
+        ET.SubElement(el, "child", link=child)
+        if axis is not None:
+            ET.SubElement(el, "axis", xyz=axis)
+        if limit is not None:
+            ET.SubElement(el, "limit", effort="1000", lower=str(-limit), upper=str(limit), velocity="10")
+
+    chain = ["root"] + [f"root_link_{i}" for i in range(1, 7)]
+    for name in chain:
+        link(name)
+    axes = ["1 0 0", "0 1 0", "0 0 1"] * 2
+    for i, jname in enumerate(BASE_JOINT_NAMES):
+        kind = "prismatic" if i < 3 else "revolute"
+        lim = BASE_TRANSLATION_LIMIT if i < 3 else BASE_ROTATION_LIMIT
+        joint(jname, kind, chain[i], chain[i + 1], axes[i], lim)
+    joint("neutral_mount_joint", "fixed", chain[6], "base_link", rpy=" ".join(f"{v:.10f}" for v in NEUTRAL_RPY))
+    for e in elements:
+        robot.append(e)
+    link(PALM_LINK_NAME, massless=False)
+    joint("palm_center_joint", "fixed", "base_link", PALM_LINK_NAME, xyz=" ".join(str(v) for v in PALM_CENTER_XYZ))
+    ET.indent(tree)
+    return ET.tostring(robot, encoding="unicode") + "\n"
+
+
+def floating_allegro_urdf() -> Path:
+    """Build (once, cached) the floating right Allegro URDF and return its path.
+
+    The file lives in `cache_dir()/robots/`, is named by the hash of the wheel's URDF and this
+    generator's version, references the wheel's meshes by absolute path, and is written
+    atomically, so concurrent callers are safe.
+    """
+    src = wheel_allegro_urdf()
+    if not src.exists():
+        from ilad_bench.errors import IladBenchError
+
+        raise IladBenchError(f"the Allegro URDF is missing from the mani-skill wheel ({src}); reinstall mani-skill==3.0.1")
+    key = io.hash_json({"src": io.sha256_file(src), "dir": str(src.parent.resolve()), "v": _GENERATOR_VERSION})[:16]
+    out = paths.cache_dir() / "robots" / f"floating_allegro_hand_right-{key}.urdf"
+    if not out.exists():
+        io.atomic_write_text(out, _floating_urdf_text(src))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# ManiSkill agent
+# ---------------------------------------------------------------------------------------------
+
+#: Bounds of one normalized `pd_joint_delta_pos` step (action +-1): base translation (m),
+#: base rotation (rad), finger joints (rad). At 20 Hz: 0.4 m/s, 2 rad/s, 4 rad/s.
+DELTA_TRANSLATION = 0.02
+DELTA_ROTATION = 0.1
+DELTA_FINGER = 0.2
+
+#: PD drive gains (stiffness, damping, force limit). The hand's links have gravity disabled
+#: (a floating hand stands for an arm holding it). Base translation: a 0.5 kg object sags the
+#: hand by m g / k = 0.5 mm. Fingers: 4 fingers x 5 N at the tip hold 0.5 kg with friction 1.
+BASE_TRANSLATION_GAINS = (1e4, 3e2, 500.0)
+BASE_ROTATION_GAINS = (1e3, 3e1, 200.0)
+FINGER_GAINS = (3e2, 1e1, 10.0)
+
+#: High-friction fingertip material (static, dynamic, restitution), as the wheel's Allegro agent.
+FINGERTIP_FRICTION = (2.0, 1.5, 0.0)
+
+
+def _register_agent_class() -> type:
+    """Define and register the ManiSkill agent class (called once by `register_agent()`)."""
+    from mani_skill.agents.base_agent import BaseAgent, Keyframe
+    from mani_skill.agents.controllers import PDJointPosControllerConfig, deepcopy_dict
+    from mani_skill.agents.registration import REGISTERED_AGENTS, register_agent as ms_register_agent
+    from mani_skill.utils import sapien_utils
+
+    if AGENT_UID in REGISTERED_AGENTS:
+        return REGISTERED_AGENTS[AGENT_UID].agent_cls
+
+    class FloatingAllegroHandRight(BaseAgent):
+        """Floating right Allegro hand (22 DoF). See the module docstring for frames and joint order."""
+
+        uid = AGENT_UID
+        urdf_config = dict(
+            _materials=dict(
+                tip=dict(static_friction=FINGERTIP_FRICTION[0], dynamic_friction=FINGERTIP_FRICTION[1],
+                         restitution=FINGERTIP_FRICTION[2])
+            ),
+            link={name: dict(material="tip", patch_radius=0.05, min_patch_radius=0.02) for name in FRICTION_LINK_NAMES},
+        )
+        keyframes = dict(rest=Keyframe(qpos=np.zeros(NUM_DOF), pose=sapien.Pose()))
+        # Self-collisions: only the thumb's outer links against the other fingers' outer links
+        # (see `_after_init`); the boxes of neighbouring knuckles touch at rest and are ignored.
+        disable_self_collisions = False
+
+        @property
+        def urdf_path(self) -> str:  # type: ignore[override]
+            return str(floating_allegro_urdf())
+
+        @property
+        def _controller_configs(self):
+            n_f = len(FINGER_JOINT_NAMES)
+            gains = [BASE_TRANSLATION_GAINS] * 3 + [BASE_ROTATION_GAINS] * 3 + [FINGER_GAINS] * n_f
+            stiffness = [g[0] for g in gains]
+            damping = [g[1] for g in gains]
+            force = [g[2] for g in gains]
+            delta = np.array([DELTA_TRANSLATION] * 3 + [DELTA_ROTATION] * 3 + [DELTA_FINGER] * n_f)
+            joint_delta_pos = PDJointPosControllerConfig(
+                list(JOINT_NAMES), list(-delta), list(delta), stiffness, damping, force, use_delta=True
+            )
+            joint_pos = PDJointPosControllerConfig(list(JOINT_NAMES), None, None, stiffness, damping, force)
+            return deepcopy_dict(dict(pd_joint_delta_pos=joint_delta_pos, pd_joint_pos=joint_pos))
+
+        def _after_init(self) -> None:
+            links = self.robot.get_links()
+            self.palm_link = sapien_utils.get_obj_by_name(links, PALM_LINK_NAME)
+            self.tip_links = sapien_utils.get_objs_by_names(links, list(FINGERTIP_LINK_NAMES))
+            self.keypoint_links = sapien_utils.get_objs_by_names(links, list(KEYPOINT_LINK_NAMES))
+            self._filter_self_collisions()
+            names = [j.name for j in self.robot.get_active_joints()]
+            if tuple(names) != JOINT_NAMES:
+                raise RuntimeError(f"unexpected joint order of the floating Allegro hand: {names}")
+
+        def _filter_self_collisions(self) -> None:
+            """Shapes sharing a bit of collision group 2 never collide. Bit 20 marks every link
+            but the thumb's outer ones, bit 21 every link but the fingers' outer ones: so the
+            only self-contacts left are thumb-outer against finger-outer (pinching)."""
+            for link in self.robot.get_links():
+                if link.name not in THUMB_OUTER_LINK_NAMES:
+                    link.set_collision_group_bit(group=2, bit_idx=20, bit=1)
+                if link.name not in FINGER_OUTER_LINK_NAMES:
+                    link.set_collision_group_bit(group=2, bit_idx=21, bit=1)
+
+        @property
+        def palm_pose(self) -> torch.Tensor:
+            """(B, 7) world pose [p, q(wxyz)] of the palm centre."""
+            return self.palm_link.pose.raw_pose
+
+        def keypoint_positions(self) -> torch.Tensor:
+            """(B, K, 3) world positions of `KEYPOINT_LINK_NAMES` (the CEM cost's j_K^r)."""
+            return torch.stack([link.pose.p for link in self.keypoint_links], dim=1)
+
+        def fingertip_positions(self) -> torch.Tensor:
+            """(B, 4, 3) world positions of the fingertips (thumb, index, middle, ring)."""
+            return torch.stack([link.pose.p for link in self.tip_links], dim=1)
+
+    FloatingAllegroHandRight.__module__ = __name__
+    ms_register_agent()(FloatingAllegroHandRight)
+    return FloatingAllegroHandRight
+
+
+def register_agent() -> type:
+    """Register the `floating_allegro_hand_right` ManiSkill agent (idempotent); return its class."""
+    return _register_agent_class()
+
+
+def base_qpos(position: "np.ndarray | list[float]", euler_xyz: "np.ndarray | list[float]" = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """The 6 base joint values for a palm-down hand whose base sits at `position` (relative to
+    the agent's root pose) rotated by `euler_xyz` (R = Rx Ry Rz, applied before the neutral mount)."""
+    return np.concatenate([np.asarray(position, dtype=np.float64), np.asarray(euler_xyz, dtype=np.float64)])
+
+
+__all__ = [
+    "AGENT_UID", "BASE_JOINT_NAMES", "FINGER_JOINT_NAMES", "JOINT_NAMES", "NUM_DOF",
+    "FINGERTIP_LINK_NAMES", "PALM_LINK_NAME", "KEYPOINT_LINK_NAMES", "floating_allegro_urdf",
+    "wheel_allegro_urdf", "register_agent", "base_qpos",
+]

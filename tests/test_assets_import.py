@@ -1,0 +1,177 @@
+"""Importing real meshes: broken inputs the tests build themselves (holes, several bodies, mm
+units, y-up, GLB scenes), every bad-input error, ShapeNet layout, and the CLI."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from ilad_bench import assets
+from ilad_bench.assets.importing import guess_scale, import_mesh, import_shapenet
+from ilad_bench.commands import assets as assets_cli
+from ilad_bench.errors import IladBenchError
+
+
+@pytest.fixture()
+def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A fresh, temporary asset cache."""
+    c = tmp_path / "cache"
+    monkeypatch.setenv("ILAD_BENCH_CACHE", str(c))
+    return c
+
+
+def _cylinder(h: float, r: float) -> trimesh.Trimesh:
+    m = trimesh.creation.cylinder(radius=r, height=h, sections=32)
+    m.apply_translation([0.0, 0.0, h / 2])
+    return m
+
+
+def test_mesh_with_holes_mm_units_is_repaired_and_scaled(cache: Path, tmp_path: Path) -> None:
+    m = _cylinder(120.0, 33.0)  # a can in millimetres
+    keep = np.ones(len(m.faces), bool)
+    keep[[0, 5, 40]] = False  # punch holes
+    holed = trimesh.Trimesh(m.vertices, m.faces[keep], process=False)
+    assert not holed.is_watertight
+    f = tmp_path / "holed_can.stl"
+    holed.export(f)
+    res = import_mesh(f, "can")
+    assert "mm" in res.scale_note and res.scale == pytest.approx(0.001)
+    a = res.asset
+    assert a.source == "import" and a.object_id == "can-holed_can"
+    vis = trimesh.load(a.visual_mesh, force="mesh")
+    assert vis.is_watertight
+    assert a.extents[2] == pytest.approx(0.12, rel=0.03)
+    assert a.volume_m3 == pytest.approx(np.pi * 0.033**2 * 0.12, rel=0.08)
+    assert abs(vis.bounds[0][2]) < 1e-6
+    # loadable by id and listed in its split
+    assert a.object_id in assets.object_ids("can", "train")
+    loaded = assets.load_objects("can", object_ids=[a.object_id])[0]
+    assert loaded.visual_mesh == a.visual_mesh and loaded.n_hulls >= 1
+
+
+def test_several_bodies_y_up_glb(cache: Path, tmp_path: Path) -> None:
+    # a bottle-ish object, y-up, as two overlapping parts in a GLB scene: body and neck
+    body = trimesh.creation.cylinder(radius=0.035, height=0.16, sections=32)
+    neck = trimesh.creation.cylinder(radius=0.012, height=0.08, sections=24)
+    neck.apply_translation([0.0, 0.0, 0.1])
+    rot = trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0])  # z-up -> y-up
+    scene = trimesh.Scene()
+    scene.add_geometry(body.copy().apply_transform(rot), node_name="body")
+    scene.add_geometry(neck.copy().apply_transform(rot), node_name="neck")
+    f = tmp_path / "twoparts.glb"
+    scene.export(f)
+    res = import_mesh(f, "bottle", name="Two Parts", up="y", scale=1.0)
+    a = res.asset
+    assert a.object_id == "bottle-two-parts"
+    assert res.watertight_method in ("union", "remeshed")
+    vis = trimesh.load(a.visual_mesh, force="mesh")
+    assert vis.is_watertight and len(vis.split(only_watertight=False)) == 1
+    assert a.extents[2] == pytest.approx(0.22, rel=0.03), "y-up turned upright"
+    assert a.extents[0] == pytest.approx(0.07, rel=0.05)
+    expected = np.pi * 0.035**2 * 0.16 + np.pi * 0.012**2 * (0.14 - 0.08)
+    assert a.volume_m3 == pytest.approx(expected, rel=0.05), "overlap counted once"
+
+
+def test_guess_scale_units() -> None:
+    assert guess_scale(230.0, "bottle")[0] == pytest.approx(0.001)
+    assert guess_scale(23.0, "bottle")[0] == pytest.approx(0.01)
+    assert guess_scale(0.23, "bottle")[0] == pytest.approx(1.0)
+    assert guess_scale(9.0, "bottle")[0] == pytest.approx(0.0254)
+
+
+def test_bad_meshes_are_rejected_with_the_reason(cache: Path, tmp_path: Path) -> None:
+    empty = tmp_path / "empty.obj"
+    empty.write_text("# nothing here\nv 0 0 0\nv 1 0 0\n")
+    with pytest.raises(IladBenchError, match="empty"):
+        import_mesh(empty, "mug")
+    flat = tmp_path / "flat.stl"
+    trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]]).export(flat)
+    with pytest.raises(IladBenchError, match="zero volume"):
+        import_mesh(flat, "mug", scale=1.0)
+    # an open half-pipe: not flat, but it encloses nothing
+    ang = np.linspace(0, np.pi, 24)
+    ring = np.c_[0.04 * np.cos(ang), np.zeros_like(ang), 0.04 * np.sin(ang)]
+    verts = np.r_[ring, ring + [0, 0.1, 0]]
+    faces = [[i, i + 1, 24 + i] for i in range(23)] + [[i + 1, 25 + i, 24 + i] for i in range(23)]
+    sheet = tmp_path / "sheet.ply"
+    trimesh.Trimesh(verts, faces).export(sheet)
+    with pytest.raises(IladBenchError, match="cannot be made watertight"):
+        import_mesh(sheet, "remote", scale=1.0)
+    with pytest.raises(IladBenchError, match="does not exist"):
+        import_mesh(tmp_path / "nope.obj", "mug")
+    bad_fmt = tmp_path / "mesh.xyz"
+    bad_fmt.write_text("1 2 3\n")
+    with pytest.raises(IladBenchError, match="unsupported mesh format"):
+        import_mesh(bad_fmt, "mug")
+    with pytest.raises(IladBenchError, match="known categorys?: bottle, camera, can, mug, remote"):
+        import_mesh(flat, "teapot")
+    assert assets.object_ids("mug", "all", "import") == [], "nothing registered by failed imports"
+
+
+def _fake_shapenet(root: Path, synset: str, n: int) -> None:
+    for i in range(n):
+        d = root / synset / f"model{i:04d}abcdef" / "models"
+        d.mkdir(parents=True)
+        m = trimesh.creation.cylinder(radius=0.3 + 0.05 * i, height=0.9, sections=24)  # unit-normalised, y-up
+        m.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
+        m.export(d / "model_normalized.obj")
+
+
+def test_shapenet_import_and_missing_synsets(cache: Path, tmp_path: Path) -> None:
+    root = tmp_path / "ShapeNetCore.v2"
+    _fake_shapenet(root, "02946921", 2)  # can
+    with pytest.raises(IladBenchError, match=r"bottle \(02876657\).*remote \(04074963\).*mug \(03797390\).*camera \(02942699\)"):
+        import_shapenet(root)
+    with pytest.raises(IladBenchError, match="not a folder"):
+        import_shapenet(tmp_path / "missing")
+    ok, failures = import_shapenet(root, ["can"])
+    assert not failures and len(ok) == 2
+    ids = assets.object_ids("can", "all", "shapenet")
+    assert sorted(ids) == sorted(ok)
+    for a in assets.load_objects("can", object_ids=ids):
+        assert a.source == "shapenet" and a.split == "train"
+        assert a.extents[2] > a.extents[0], "y-up ShapeNet model stands upright"
+        assert 0.08 < a.extents.max() < 0.16, "scaled to a can's size"
+
+
+def test_cli_import_list_preview(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "box.obj"
+    trimesh.creation.box([0.15, 0.045, 0.02]).export(f)
+    assert assets_cli.main(["import-mesh", str(f), "--category", "remote", "--name", "tv"]) == 0
+    out = capsys.readouterr().out
+    assert "units guessed as m" in out and "imported remote-tv" in out
+    assert assets_cli.main(["list", "--category", "remote", "--source", "import", "--format", "csv"]) == 0
+    rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert len(rows) == 1 and rows[0]["object_id"] == "remote-tv"
+    for col in ("category", "split", "source", "height_m", "width_m", "depth_m", "volume_m3", "mass_kg", "n_hulls", "watertight", "visual_mesh"):
+        assert rows[0][col] != ""
+    assert float(rows[0]["width_m"]) == pytest.approx(0.15, rel=1e-3)
+    assert all(Path(p).exists() for p in rows[0]["collision_meshes"].split(";"))
+    assert assets_cli.main(["list", "--category", "remote", "--source", "import", "--format", "json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data[0]["n_hulls"] == len(data[0]["collision_meshes"])
+    assert assets_cli.main(["list", "--category", "remote", "--source", "import"]) == 0
+    assert "remote-tv" in capsys.readouterr().out
+    png = tmp_path / "sheet.png"
+    assert assets_cli.main(["preview", "--category", "remote", "--source", "import", "--out", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(IladBenchError, match="known categorys?:"):
+        assets_cli.main(["list", "--category", "teapot"])
+    with pytest.raises(IladBenchError, match="no remote objects"):
+        assets_cli.main(["preview", "--category", "remote", "--source", "shapenet", "--out", str(png)])
+
+
+def test_cli_build_reports_and_counts(cache: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert assets_cli.main(["build", "--category", "remote", "--split", "test", "--limit", "1", "--workers", "1"]) == 0
+    assert "built 1/1 objects" in capsys.readouterr().out
+    assert len(list(cache.glob("remote/*/object.json"))) == 1
+    assert assets_cli.main(["build", "--category", "remote", "--split", "test", "--limit", "1"]) == 0
+    assert "0 (re)built, 1 from cache" in capsys.readouterr().out
+    with pytest.raises(IladBenchError, match="known categorys?:"):
+        assets_cli.main(["build", "--category", "teapot"])

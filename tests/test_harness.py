@@ -1,0 +1,185 @@
+"""The harness end to end with the toy task and method of test_harness_toy.py (a real batched
+environment and a real learner, run through the same code path as the built-in methods)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ilad_bench.commands import run as run_cmd
+from ilad_bench.errors import IladBenchError
+from ilad_bench.harness.store import FileCheckpointStore, MetricsLogger, read_metrics
+from ilad_bench.io import read_json
+
+TESTS = Path(__file__).resolve().parent
+REPO = TESTS.parent
+sys.path.insert(0, str(TESTS))
+from test_harness_toy import TOY_SETTINGS  # noqa: E402
+
+
+def _run_args(out: Path, *extra_set: str, method: str = "test_harness_toy:METHOD", seeds: str = "1") -> list[str]:
+    return ["--method", method, "--category", "bottle", "--seeds", seeds, "--profile", "smoke",
+            "--workers", "1", "--out", str(out), "--set", *TOY_SETTINGS, *extra_set]
+
+
+def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4")) == 0
+    rd = tmp_path / "toy" / "bottle" / "seed0"
+    for name in ("config.json", "command.txt", "provenance.json", "metrics.csv", "metrics.parquet", "eval_test.json",
+                 "train_done.json"):
+        assert (rd / name).is_file(), name
+    assert list((rd / "tb").glob("events.out.tfevents.*"))
+    assert [p.name for p in (rd / "checkpoints").iterdir()] == ["ckpt_00000003.pt", "ckpt_00000004.pt"]  # keep 2
+    res = read_json(rd / "eval_test.json")
+    assert res["trials"] == 4 and res["split"] == "test" and res["iteration"] == 4
+    assert [t["seed"] for t in res["per_trial"]] == [1_000_000 + i for i in range(4)]
+    assert 0.0 <= res["success_at_end"] <= 1.0 and res["success_at_end"] <= res["success_once"]
+    prov = read_json(rd / "provenance.json")
+    assert prov["plugin"]["method"] == "toy" and prov["versions"]["torch"] == torch.__version__
+    assert "revision" in prov["git"] and "dirty" in prov["git"]
+    metrics = read_metrics(rd / "metrics.csv")
+    assert sorted(metrics) == [0, 1, 2, 3]
+    assert all("eval_train/success_at_end" in metrics[i] for i in (0, 2, 3))  # every 2, and the last
+    assert "eval_train/success_at_end" not in metrics[1]
+    assert "--method test_harness_toy:METHOD" in (rd / "command.txt").read_text()
+    mtime = (rd / "eval_test.json").stat().st_mtime_ns
+    capsys.readouterr()
+    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4")) == 0
+    assert "skipped" in capsys.readouterr().err
+    assert (rd / "eval_test.json").stat().st_mtime_ns == mtime
+    # the same folder with another configuration is refused, not mixed
+    (rd / "eval_test.json").unlink()
+    with pytest.raises(IladBenchError, match="different configuration"):
+        from ilad_bench.harness.job import _run_job
+
+        _run_job(run_cmd.make_jobs(run_cmd.tyro.cli(run_cmd.RunConfig, args=_run_args(tmp_path, "method.toy.iterations=5")))[0])
+
+
+def test_checkpoint_store_skips_damaged_newest_and_restores_rng(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    store = FileCheckpointStore(tmp_path, keep=3, rng=rng)
+    store.save(1, {"w": 1})
+    torch.manual_seed(5)
+    rng_before = rng.bit_generator.state
+    store.save(2, {"w": 2})
+    expected = (torch.rand(3), rng.random())
+    store.path(3).write_bytes(b"PK\x03\x04 truncated")  # a damaged newest file
+    with pytest.warns(UserWarning, match="skipping damaged checkpoint"):
+        it, state = store.latest()
+    assert (it, state) == (2, {"w": 2})
+    assert rng.bit_generator.state == rng_before
+    assert torch.equal(torch.rand(3), expected[0]) and rng.random() == expected[1]
+    assert FileCheckpointStore(tmp_path / "empty").latest() is None
+
+
+def test_logger_drops_rows_past_the_checkpoint_on_resume(tmp_path: Path) -> None:
+    log = MetricsLogger(tmp_path)
+    for it in range(1, 6):
+        log.scalars(it, {"train/return": float(it)})
+    log.close()
+    resumed = MetricsLogger(tmp_path, resume_after=3)
+    resumed.close()
+    assert sorted(read_metrics(tmp_path / "metrics.csv")) == [1, 2, 3]
+    assert read_metrics(tmp_path / "metrics.csv")[3] == {"train/return": 3.0}
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(TESTS), env.get("PYTHONPATH", "")])
+    return env
+
+
+def test_resume_after_kill_gives_the_uninterrupted_result(tmp_path: Path) -> None:
+    settings = ("method.toy.iterations=14", "method.toy.checkpoint_every=2", "method.toy.step_delay_s=0.25")
+    straight, killed = tmp_path / "straight", tmp_path / "killed"
+    assert run_cmd.main(_run_args(straight, *settings)) == 0
+    cmd = [sys.executable, "-m", "ilad_bench.cli", "run", *_run_args(killed, *settings)]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    ckpts = killed / "toy" / "bottle" / "seed0" / "checkpoints"
+    deadline = time.monotonic() + 120
+    while not (ckpts.exists() and any(p.name >= "ckpt_00000006.pt" for p in ckpts.glob("ckpt_*.pt"))):
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "the job never reached iteration 6"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    rd = killed / "toy" / "bottle" / "seed0"
+    assert not (rd / "eval_test.json").exists()
+    killed_at = max(int(p.stem.split("_")[1]) for p in ckpts.glob("ckpt_*.pt"))
+    assert 6 <= killed_at < 14
+    done = subprocess.run(cmd, cwd=REPO, env=_env(), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert f"resuming from checkpoint of iteration {killed_at}" in done.stderr
+    a = read_json(straight / "toy" / "bottle" / "seed0" / "eval_test.json")
+    b = read_json(rd / "eval_test.json")
+    for key in ("per_trial", "success_at_end", "success_once", "iteration", "config_hash"):
+        assert a[key] == b[key], key
+    ma, mb = read_metrics(straight / "toy/bottle/seed0/metrics.csv"), read_metrics(rd / "metrics.csv")
+    assert sorted(ma) == sorted(mb) == list(range(14))
+    for it in ma:
+        for k in ("train/return", "train/gain", "eval_train/success_at_end", "eval_train/return"):
+            assert ma[it].get(k) == mb[it].get(k), (it, k)
+    # the killed attempt's training time is counted too
+    assert b["train_wall_s"] >= 0.25 * 14
+
+
+def test_unknown_method_or_category_lists_what_exists(tmp_path: Path) -> None:
+    with pytest.raises(IladBenchError, match="known categorys: bottle, camera, can, mug, remote"):
+        run_cmd.main(["--method", "test_harness_toy:METHOD", "--category", "cup", "--out", str(tmp_path)])
+    with pytest.raises(IladBenchError, match="ilad"):
+        run_cmd.main(["--method", "no_such_method", "--category", "bottle", "--out", str(tmp_path)])
+    with pytest.raises(IladBenchError, match="not an ilad_bench.api.MethodSpec"):
+        run_cmd.main(["--method", "test_harness_toy:ToyConfig", "--out", str(tmp_path)])
+    with pytest.raises(IladBenchError, match="its fields: .*iterations"):
+        run_cmd.main(_run_args(tmp_path, "method.toy.iters=3"))
+
+
+def test_two_methods_two_seeds_in_a_process_pool_then_table(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from ilad_bench.commands import table as table_cmd
+
+    env_pp = os.environ.get("PYTHONPATH", "")
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(TESTS), env_pp])  # for the spawned workers
+    try:
+        args = ["--method", "test_harness_toy:METHOD", "test_harness_toy:METHOD_B", "--category", "mug", "--seeds", "2",
+                "--profile", "smoke", "--workers", "2", "--out", str(tmp_path), "--set", *TOY_SETTINGS,
+                "method.toy.iterations=3", "method.toy_b.iterations=3", "method.toy_b.gain0=0.5"]
+        assert run_cmd.main(args) == 0
+    finally:
+        os.environ["PYTHONPATH"] = env_pp
+    assert len(list(tmp_path.glob("*/mug/seed*/eval_test.json"))) == 4
+    (tmp_path / "toy" / "can" / "seed0").mkdir(parents=True)
+    (tmp_path / "toy" / "can" / "seed0" / "config.json").write_text("{}")  # an unfinished job
+    capsys.readouterr()
+    assert table_cmd.main(["--runs", str(tmp_path), "--reps", "200"]) == 0
+    out, err = capsys.readouterr()
+    assert "skipping unfinished run folder" in err and "toy/can/seed0" in err
+    lines = [ln for ln in out.splitlines() if ln.startswith("| ")]
+    assert lines[0] == "| Model | Bottle | Remote | Mug | Can | Camera | Average |"
+    rows = {ln.split(" | ")[0][2:]: ln for ln in lines[1:7] if not ln.startswith("| P(X")}
+    assert {"toy", "toy_b (k0=0.5)"} <= set(rows)
+    cells = rows["toy"].strip("| ").split(" | ")
+    assert len(cells) == 7 and "(n=2)" in cells[3] and cells[1] == "—" and cells[6] == "—"
+
+
+@pytest.mark.slow
+def test_ray_executor_runs_a_smoke_job(tmp_path: Path) -> None:
+    pytest.importorskip("ray", reason='Ray is not installed (pip install "ilad-bench[ray]")')
+    env_pp = os.environ.get("PYTHONPATH", "")
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(TESTS), str(REPO), env_pp])
+    try:
+        args = _run_args(tmp_path, "method.toy.iterations=3", seeds="2") + ["--executor", "ray"]
+        assert run_cmd.main(args) == 0
+    finally:
+        os.environ["PYTHONPATH"] = env_pp
+    for seed in (0, 1):
+        res = read_json(tmp_path / "toy" / "bottle" / f"seed{seed}" / "eval_test.json")
+        assert res["seed"] == seed and res["trials"] == 4

@@ -1,0 +1,182 @@
+"""A small real task and method for the harness tests, plus tests of the evaluator with them.
+
+`ToyTaskFactory` makes a batched 2-D point-reaching environment (torch, no auto-reset): the
+"object" starts at a position and must be brought within 0.1 of a goal. Start and goal are drawn
+from the reset seed of each environment; the test split draws goals from a wider region than
+the train split (unseen conditions). `METHOD` is a real learner: a linear gain policy
+a = clip(k * (goal - pos) + b) trained by seeded random search on training rollouts, resuming
+from its newest checkpoint. Both follow `ilad_bench.api` exactly, as a third-party plugin would.
+Other tests use them with `--method test_harness_toy:METHOD --set task.factory=test_harness_toy:ToyTaskFactory`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from ilad_bench.api import MethodContext, MethodSpec
+
+TOY_SETTINGS = ["task.factory=test_harness_toy:ToyTaskFactory", "task.build_assets=false"]
+
+
+class ToyVecEnv:
+    """Batched point reaching: state = (pos, goal - pos), action (B, 2) in [-1, 1]."""
+
+    max_episode_steps = 15
+    single_action_dim = 2
+
+    def __init__(self, num_envs: int, split: str, seed: int):
+        self.num_envs = num_envs
+        self.split = split
+        self.pos = torch.zeros(num_envs, 2)
+        self.goal = torch.zeros(num_envs, 2)
+        self.t = 0
+        self._rng = np.random.default_rng(seed)
+
+    def _obs(self) -> dict[str, torch.Tensor]:
+        state = torch.cat([self.pos, self.goal - self.pos], dim=1)
+        cloud = self.pos[:, None, :].expand(-1, 4, -1).clone()
+        return {"state": state, "object_pointcloud": torch.cat([cloud, torch.zeros(self.num_envs, 4, 1)], dim=2)}
+
+    def reset(self, seed: int | list[int] | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Draw start and goal per environment from its seed."""
+        if seed is None:
+            seeds = [int(s) for s in self._rng.integers(0, 2**31, self.num_envs)]
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+        span = 0.4 if self.split == "train" else 0.6
+        for i, s in enumerate(seeds):
+            r = np.random.default_rng(s)
+            self.pos[i] = torch.as_tensor(r.uniform(-0.2, 0.2, 2), dtype=torch.float32)
+            self.goal[i] = torch.as_tensor(r.uniform(-span, span, 2), dtype=torch.float32)
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action: Any) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+        a = torch.as_tensor(action, dtype=torch.float32).clamp(-1, 1)
+        self.pos = self.pos + 0.05 * a
+        self.t += 1
+        dist = (self.goal - self.pos).norm(dim=1)
+        success = dist < 0.1
+        truncated = torch.full((self.num_envs,), self.t >= self.max_episode_steps)
+        return self._obs(), -dist, torch.zeros(self.num_envs, dtype=torch.bool), truncated, {
+            "success": success, "fail": torch.zeros(self.num_envs, dtype=torch.bool)}
+
+    def close(self) -> None:
+        pass
+
+
+class ToyTaskFactory:
+    """TaskFactory of the toy task (same signature as the relocate task's)."""
+
+    env_id = "ToyReach-v0"
+
+    def __init__(self, category: str, obs_mode: str = "state", backend: str = "physx_cpu",
+                 object_ids: list[str] | None = None, env_kwargs: dict | None = None):
+        self.category = category
+
+    def make(self, num_envs: int, *, split: str = "train", seed: int = 0) -> ToyVecEnv:
+        return ToyVecEnv(num_envs, split, seed)
+
+
+@dataclasses.dataclass
+class ToyConfig:
+    """Random-search gain policy."""
+
+    iterations: int = 6
+    """Training iterations."""
+    episodes: int = 4
+    """Training episodes per iteration and candidate."""
+    gain0: float = 0.0
+    """Initial gain (0 = the policy does not move)."""
+    step_delay_s: float = 0.0
+    """Extra wall time per iteration (lets tests kill a job mid-training)."""
+    checkpoint_every: int = 1
+    """Checkpoint interval in iterations."""
+
+
+class ToyAgent:
+    """a = clip(k * (goal - pos) + b)."""
+
+    def __init__(self, k: float, b: np.ndarray):
+        self.k, self.b = float(k), torch.as_tensor(b, dtype=torch.float32)
+
+    def act(self, obs: dict, deterministic: bool = True) -> torch.Tensor:
+        return (self.k * obs["state"][:, 2:4] + self.b).clamp(-1, 1)
+
+
+def _score(agent: ToyAgent, env: ToyVecEnv, seeds: list[int]) -> float:
+    obs, _ = env.reset(seed=seeds)
+    total = torch.zeros(env.num_envs)
+    for _ in range(env.max_episode_steps):
+        obs, r, _, _, _ = env.step(agent.act(obs))
+        total += r
+    return float(total.mean())
+
+
+def toy_train(cfg: ToyConfig, ctx: MethodContext) -> None:
+    """Seeded random search over (k, b). As the built-in methods do: report iteration k (from 0),
+    then checkpoint k + 1 = the number of finished iterations; resume from latest()."""
+    start, k, b = 0, cfg.gain0, np.zeros(2)
+    latest = ctx.checkpoints.latest()
+    if latest is not None:
+        start, state = latest
+        k, b = state["k"], np.asarray(state["b"])
+    env = ctx.task.make(cfg.episodes, split="train", seed=ctx.seed)
+    for it in range(start, cfg.iterations):
+        seeds = [int(s) for s in ctx.rng.integers(0, 10**6, cfg.episodes)]
+        best = _score(ToyAgent(k, b), env, seeds)
+        cand_k = k + float(ctx.rng.normal(0, 4.0))
+        cand_b = b + torch.randn(2).numpy() * 0.1  # torch's RNG: restored on resume too
+        cand = _score(ToyAgent(cand_k, cand_b), env, seeds)
+        if cand > best:
+            k, b, best = cand_k, cand_b, cand
+        if cfg.step_delay_s:
+            time.sleep(cfg.step_delay_s)
+        ctx.report(it, {"return": best, "gain": k}, ToyAgent(k, b))
+        if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
+            ctx.checkpoints.save(it + 1, {"k": k, "b": b.tolist()})
+
+
+METHOD = MethodSpec(
+    name="toy",
+    summary="Random-search gain policy on the toy task (harness tests).",
+    config_cls=ToyConfig,
+    train=toy_train,
+    load_agent=lambda cfg, state, ctx: ToyAgent(state["k"], np.asarray(state["b"])),
+    variant=lambda cfg: "" if cfg.gain0 == 0.0 else f"k0={cfg.gain0:g}",
+)
+
+
+# --- tests of the evaluator on the toy task --------------------------------------------------
+
+def test_evaluate_counts_success_at_end_and_once() -> None:
+    from ilad_bench.harness.evaluate import evaluate
+
+    env = ToyVecEnv(3, "train", 0)
+    still = evaluate(ToyAgent(0.0, np.zeros(2)), env, 5, seed_base=100)
+    good = evaluate(ToyAgent(20.0, np.zeros(2)), env, 5, seed_base=100)
+    assert still["trials"] == 5 and len(good["per_trial"]) == 5
+    assert [t["seed"] for t in good["per_trial"]] == [100, 101, 102, 103, 104]
+    assert good["success_at_end"] == 1.0 and good["success_once"] == 1.0
+    assert good["return"] > still["return"]
+    drift = evaluate(ToyAgent(2.0, np.array([0.6, 0.0])), ToyVecEnv(3, "train", 0), 9, seed_base=7)
+    assert all(t["success_once"] or not t["success_at_end"] for t in drift["per_trial"])
+
+
+def test_evaluate_is_fixed_by_seed_base() -> None:
+    from ilad_bench.harness.evaluate import evaluate
+
+    agent = ToyAgent(3.0, np.zeros(2))
+    a = evaluate(agent, ToyVecEnv(2, "test", 0), 6, seed_base=50)
+    b = evaluate(agent, ToyVecEnv(4, "test", 9), 6, seed_base=50)  # other batch size, same trials
+    assert a["per_trial"] == b["per_trial"]
+
+
+METHOD_B = dataclasses.replace(METHOD, name="toy_b", summary="The toy learner under a second name.")
