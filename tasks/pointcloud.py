@@ -17,13 +17,17 @@ import dataclasses
 
 import torch
 
-from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
+
+def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate vectors v (..., 3) by unit quaternions q (..., 4) wxyz (two cross products)."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * torch.linalg.cross(u.expand_as(v), v, dim=-1)
+    return v + w * t + torch.linalg.cross(u.expand_as(t), t, dim=-1)
 
 
 def transform_points(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
     """Move object-frame points (B, N, 3) by poses (B, 7) [p, q wxyz]; returns (B, N, 3)."""
-    rot = quaternion_to_matrix(pose[:, 3:7])
-    return torch.einsum("bij,bnj->bni", rot, points) + pose[:, None, :3]
+    return quat_rotate(pose[:, None, 3:7], points) + pose[:, None, :3]
 
 
 @dataclasses.dataclass(frozen=True)

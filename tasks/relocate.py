@@ -47,7 +47,7 @@ import torch
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_multiply
+from mani_skill.utils.geometry.rotation_conversions import quaternion_multiply
 from mani_skill.utils.registration import REGISTERED_ENVS, register_env
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
@@ -56,7 +56,7 @@ from mani_skill.utils.structs.types import GPUMemoryConfig, SceneConfig, SimConf
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.tasks.agents import floating_allegro as fa
 from ilad_bench.tasks.objects import TABLE_FRICTION, PhysicsSettings, add_object_shapes
-from ilad_bench.tasks.pointcloud import CameraCloudConfig, object_points_from_camera, transform_points
+from ilad_bench.tasks.pointcloud import CameraCloudConfig, object_points_from_camera, quat_rotate, transform_points
 from ilad_bench.tasks.resting import SettleConfig, resting_poses
 
 CATEGORY_ENV_IDS: dict[str, str] = {
@@ -317,7 +317,7 @@ class ILADRelocateEnv(BaseEnv):
             yaw = (self._rand(b) * 2 - 1) * torch.pi
             q_yaw = torch.stack([torch.cos(yaw / 2), torch.zeros(b), torch.zeros(b), torch.sin(yaw / 2)], dim=1)
             q = quaternion_multiply(q_yaw, row[:, 3:7])
-            p = quaternion_apply(q_yaw, row[:, :3]) + torch.cat([xy, torch.zeros(b, 1)], dim=1)
+            p = quat_rotate(q_yaw, row[:, :3]) + torch.cat([xy, torch.zeros(b, 1)], dim=1)
             self.obj.set_pose(Pose.create_from_pq(p, q))
             self.obj.set_linear_velocity(torch.zeros(b, 3))
             self.obj.set_angular_velocity(torch.zeros(b, 3))
@@ -352,12 +352,17 @@ class ILADRelocateEnv(BaseEnv):
     # quantities
     def object_position(self) -> torch.Tensor:
         """(B, 3) world position of the object's centre of mass."""
-        pose = self.obj.pose
-        return pose.p + quaternion_apply(pose.q, self._com_all[self.asset_idx])
+        raw = self.obj.pose.raw_pose
+        return raw[:, :3] + quat_rotate(raw[:, 3:7], self._com_all[self.asset_idx])
 
     def object_pose(self) -> torch.Tensor:
         """(B, 7) [centre of mass, quaternion wxyz] of the object."""
-        return torch.cat([self.object_position(), self.obj.pose.q], dim=1)
+        raw = self.obj.pose.raw_pose
+        return torch.cat([raw[:, :3] + quat_rotate(raw[:, 3:7], self._com_all[self.asset_idx]), raw[:, 3:7]], dim=1)
+
+    def hand_keypoints(self) -> torch.Tensor:
+        """(B, K, 3) world positions of the hand keypoints (`floating_allegro.KEYPOINT_LINK_NAMES`)."""
+        return self.agent.keypoint_positions()
 
     def object_pointcloud(self) -> torch.Tensor:
         """(B, N, 3) the object's precomputed surface samples at its current pose (table frame)."""
@@ -381,18 +386,22 @@ class ILADRelocateEnv(BaseEnv):
         return torch.zeros(1, dtype=torch.bool, device=self.device)
 
     def evaluate(self) -> dict[str, torch.Tensor]:
-        obj_pos = self.object_position()
+        """success, fail, the object-goal distance, hand-object contact, and the poses the
+        observation and reward reuse this step (`object_pose`, `palm_pose`, `qpos`, `qvel`)."""
+        obj_pose = self.object_pose()
+        obj_pos = obj_pose[:, :3]
         dist = torch.linalg.norm(obj_pos - self.goal_pos, dim=1)
         robot = self.agent.robot
         qpos, qvel = robot.get_qpos(), robot.get_qvel()
         lin, ang = self.obj.get_linear_velocity(), self.obj.get_angular_velocity()
-        finite = torch.isfinite(torch.cat([qpos, qvel, obj_pos, lin, ang, self.obj.pose.q], dim=1)).all(1)
+        finite = torch.isfinite(torch.cat([qpos, qvel, obj_pose, lin, ang], dim=1)).all(1)
         exploding = (torch.linalg.norm(lin, dim=1) > MAX_LINEAR_SPEED) | (torch.linalg.norm(ang, dim=1) > MAX_ANGULAR_SPEED)
         exploding |= qvel.abs().amax(1) > MAX_JOINT_SPEED
         fail = ~finite | exploding
         success = (dist < SUCCESS_DISTANCE) & ~fail
         return dict(success=success, fail=fail, obj_to_goal_dist=torch.nan_to_num(dist, nan=1e3),
-                    touching=self.hand_object_contact())
+                    touching=self.hand_object_contact(), object_pose=obj_pose, palm_pose=self.agent.palm_pose,
+                    qpos=qpos, qvel=qvel)
 
     def step(self, action: Any):
         """ManiSkill's step, except that only `fail` terminates (success is judged at the end)."""
@@ -401,12 +410,12 @@ class ILADRelocateEnv(BaseEnv):
 
     # ------------------------------------------------------------------------------------------
     # observations
-    def state_vector(self) -> torch.Tensor:
-        """(B, STATE_DIM) float32 "state" observation, layout `STATE_LAYOUT`."""
-        robot = self.agent.robot
-        palm = self.agent.palm_pose
-        obj = self.object_pose()
-        parts = [robot.get_qpos(), robot.get_qvel(), palm, obj, self.goal_pos,
+    def state_vector(self, info: dict | None = None) -> torch.Tensor:
+        """(B, STATE_DIM) float32 "state" observation, layout `STATE_LAYOUT` (reuses the poses
+        of `info` from `evaluate()` when given)."""
+        info = info if info is not None and "object_pose" in info else self.evaluate()
+        palm, obj = info["palm_pose"], info["object_pose"]
+        parts = [info["qpos"], info["qvel"], palm, obj, self.goal_pos,
                  obj[:, :3] - palm[:, :3], self.goal_pos - palm[:, :3], self.goal_pos - obj[:, :3]]
         return torch.nan_to_num(torch.cat(parts, dim=1).float(), nan=0.0, posinf=0.0, neginf=0.0).clamp(-1e3, 1e3)
 
@@ -424,7 +433,7 @@ class ILADRelocateEnv(BaseEnv):
         else:
             points = self.object_pointcloud()
         points = torch.nan_to_num(points.float(), nan=0.0, posinf=0.0, neginf=0.0).clamp(-1e3, 1e3)
-        return dict(state=self.state_vector(), object_pointcloud=points)
+        return dict(state=self.state_vector(info), object_pointcloud=points)
 
     def _flatten_raw_obs(self, obs: Any):
         return obs
@@ -432,8 +441,8 @@ class ILADRelocateEnv(BaseEnv):
     # ------------------------------------------------------------------------------------------
     # reward (authors' relocate reward, see ilad-facts.md; DexMV/DexPoint share its structure)
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
-        palm = self.agent.palm_pose[:, :3]
-        obj = self.object_position()
+        palm = info["palm_pose"][:, :3]
+        obj = info["object_pose"][:, :3]
         goal = self.goal_pos
         reward = -0.1 * torch.linalg.norm(palm - obj, dim=1)
         touching = info["touching"].float()

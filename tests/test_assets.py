@@ -100,12 +100,12 @@ def test_splits_deterministic_disjoint_and_sized() -> None:
     assert make_manifest("can", root_seed=1) != make_manifest("can", root_seed=2)
 
 
-def _inside_hulls(points: np.ndarray, hull_paths: tuple) -> np.ndarray:
+def _inside_hulls(points: np.ndarray, hull_paths: tuple, tol: float = 1e-4) -> np.ndarray:
     inside = np.zeros(len(points), bool)
     for p in hull_paths:
         h = trimesh.load(p, force="mesh", process=False)
         eq = ConvexHull(h.vertices).equations
-        inside |= np.all(points @ eq[:, :3].T + eq[:, 3] <= 1e-3, axis=1)
+        inside |= np.all(points @ eq[:, :3].T + eq[:, 3] <= tol, axis=1)
     return inside
 
 
@@ -120,9 +120,11 @@ def test_coacd_hulls_cover_the_shape(real_objects: list[assets.ObjectAsset]) -> 
     for a in real_objects:
         mesh = trimesh.load(a.visual_mesh, force="mesh", process=False)
         assert 1 <= a.n_hulls <= cap
-        pts = trimesh.sample.volume_mesh(mesh, 4000)
-        frac = _inside_hulls(pts, a.collision_meshes).mean()
-        assert frac > 0.97, f"{a.object_id}: only {frac:.3f} of interior points are inside the hulls"
+        # every part of the shape is covered: points just inside the surface are inside the hulls
+        with np.load(a.points_file) as d:
+            pts = d["points"] - 5e-4 * d["normals"]
+        frac = _inside_hulls(pts.astype(np.float64), a.collision_meshes, tol=1e-4).mean()
+        assert frac > 0.97, f"{a.object_id}: only {frac:.3f} of points inside the surface are inside the hulls"
         hull_vol = sum(trimesh.load(p, force="mesh").volume for p in a.collision_meshes)
         assert 0.95 < hull_vol / a.volume_m3 < 1.8, (a.object_id, hull_vol / a.volume_m3)
         # mug: the cavity is not filled by the hulls

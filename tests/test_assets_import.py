@@ -13,7 +13,8 @@ import pytest
 import trimesh
 
 from ilad_bench import assets
-from ilad_bench.assets.importing import guess_scale, import_mesh, import_shapenet
+from ilad_bench.assets import processing
+from ilad_bench.assets.importing import guess_scale, import_mesh, import_shapenet, orientation_hint
 from ilad_bench.commands import assets as assets_cli
 from ilad_bench.errors import IladBenchError
 
@@ -42,6 +43,7 @@ def test_mesh_with_holes_mm_units_is_repaired_and_scaled(cache: Path, tmp_path: 
     holed.export(f)
     res = import_mesh(f, "can")
     assert "mm" in res.scale_note and res.scale == pytest.approx(0.001)
+    assert "warning" not in res.scale_note
     a = res.asset
     assert a.source == "import" and a.object_id == "can-holed_can"
     vis = trimesh.load(a.visual_mesh, force="mesh")
@@ -78,11 +80,37 @@ def test_several_bodies_y_up_glb(cache: Path, tmp_path: Path) -> None:
     assert a.volume_m3 == pytest.approx(expected, rel=0.05), "overlap counted once"
 
 
+def test_missing_lid_is_capped_and_voxel_remesh_closes_holes(cache: Path, tmp_path: Path) -> None:
+    m = _cylinder(0.12, 0.033)
+    open_top = trimesh.Trimesh(m.vertices, m.faces[m.face_normals[:, 2] < 0.9], process=False)
+    assert not open_top.is_watertight
+    f = tmp_path / "open_can.obj"
+    open_top.export(f)
+    a = import_mesh(f, "can", scale=1.0).asset
+    assert trimesh.load(a.visual_mesh, force="mesh").is_watertight
+    assert a.volume_m3 == pytest.approx(m.volume, rel=0.02)
+    # the robust fallback on its own: a voxel remesh of a mesh with holes is a closed solid
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    keep = np.ones(len(ball.faces), bool)
+    keep[::37] = False
+    holed = trimesh.Trimesh(ball.vertices, ball.faces[keep], process=False)
+    assert not holed.is_watertight
+    rem = processing.voxel_remesh(holed, 48)
+    assert rem.is_watertight and rem.volume == pytest.approx(ball.volume, rel=0.1)
+
+
 def test_guess_scale_units() -> None:
     assert guess_scale(230.0, "bottle")[0] == pytest.approx(0.001)
     assert guess_scale(23.0, "bottle")[0] == pytest.approx(0.01)
     assert guess_scale(0.23, "bottle")[0] == pytest.approx(1.0)
     assert guess_scale(9.0, "bottle")[0] == pytest.approx(0.0254)
+
+
+def test_orientation_hint() -> None:
+    assert "not standing" in orientation_hint("bottle", np.array([0.2, 0.06, 0.06]))
+    assert orientation_hint("bottle", np.array([0.06, 0.06, 0.2])) == ""
+    assert "not lying flat" in orientation_hint("remote", np.array([0.04, 0.02, 0.17]))
+    assert orientation_hint("remote", np.array([0.17, 0.04, 0.02])) == ""
 
 
 def test_bad_meshes_are_rejected_with_the_reason(cache: Path, tmp_path: Path) -> None:
@@ -94,15 +122,14 @@ def test_bad_meshes_are_rejected_with_the_reason(cache: Path, tmp_path: Path) ->
     trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]]).export(flat)
     with pytest.raises(IladBenchError, match="zero volume"):
         import_mesh(flat, "mug", scale=1.0)
-    # an open half-pipe: not flat, but it encloses nothing
-    ang = np.linspace(0, np.pi, 24)
-    ring = np.c_[0.04 * np.cos(ang), np.zeros_like(ang), 0.04 * np.sin(ang)]
-    verts = np.r_[ring, ring + [0, 0.1, 0]]
-    faces = [[i, i + 1, 24 + i] for i in range(23)] + [[i + 1, 25 + i, 24 + i] for i in range(23)]
-    sheet = tmp_path / "sheet.ply"
-    trimesh.Trimesh(verts, faces).export(sheet)
+    # a sparse soup of loose triangles: not flat, but it encloses nothing
+    rng = np.random.default_rng(0)
+    centres = rng.uniform(0, 0.2, (6, 3))
+    verts = np.concatenate([c + rng.normal(0, 0.005, (3, 3)) for c in centres])
+    soup = tmp_path / "soup.ply"
+    trimesh.Trimesh(verts, np.arange(18).reshape(6, 3)).export(soup)
     with pytest.raises(IladBenchError, match="cannot be made watertight"):
-        import_mesh(sheet, "remote", scale=1.0)
+        import_mesh(soup, "remote", scale=1.0)
     with pytest.raises(IladBenchError, match="does not exist"):
         import_mesh(tmp_path / "nope.obj", "mug")
     bad_fmt = tmp_path / "mesh.xyz"

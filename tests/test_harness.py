@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +50,14 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
     assert all("eval_train/success_at_end" in metrics[i] for i in (0, 2, 3))  # every 2, and the last
     assert "eval_train/success_at_end" not in metrics[1]
     assert "--method test_harness_toy:METHOD" in (rd / "command.txt").read_text()
+    # re-evaluation of the checkpoint gives the same trials; the learning-curve plot is drawn
+    from ilad_bench.commands import eval as eval_cmd, plot as plot_cmd
+
+    capsys.readouterr()
+    assert eval_cmd.main([str(rd), "--out", str(tmp_path / "re.json")]) == 0
+    assert read_json(tmp_path / "re.json")["per_trial"] == res["per_trial"]
+    assert plot_cmd.main(["--runs", str(tmp_path), "--out", str(tmp_path / "curves.png")]) == 0
+    assert (tmp_path / "curves.png").read_bytes()[:4] == b"\x89PNG"
     mtime = (rd / "eval_test.json").stat().st_mtime_ns
     capsys.readouterr()
     assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4")) == 0
@@ -162,15 +169,15 @@ def test_two_methods_two_seeds_in_a_process_pool_then_table(tmp_path: Path, caps
     assert table_cmd.main(["--runs", str(tmp_path), "--reps", "200"]) == 0
     out, err = capsys.readouterr()
     assert "skipping unfinished run folder" in err and "toy/can/seed0" in err
-    lines = [ln for ln in out.splitlines() if ln.startswith("| ")]
-    assert lines[0] == "| Model | Bottle | Remote | Mug | Can | Camera | Average |"
-    rows = {ln.split(" | ")[0][2:]: ln for ln in lines[1:7] if not ln.startswith("| P(X")}
+    main = out.split("\n\n")[1].splitlines()  # title, blank, the table
+    assert main[0] == "| Model | Bottle | Remote | Mug | Can | Camera | Average |"
+    rows = {ln.split(" | ")[0][2:]: ln for ln in main[2:]}
+    assert len(rows) == 2
     assert {"toy", "toy_b (k0=0.5)"} <= set(rows)
     cells = rows["toy"].strip("| ").split(" | ")
     assert len(cells) == 7 and "(n=2)" in cells[3] and cells[1] == "—" and cells[6] == "—"
 
 
-@pytest.mark.slow
 def test_ray_executor_runs_a_smoke_job(tmp_path: Path) -> None:
     pytest.importorskip("ray", reason='Ray is not installed (pip install "ilad-bench[ray]")')
     env_pp = os.environ.get("PYTHONPATH", "")

@@ -88,7 +88,7 @@ def test_npg_step_respects_kl_target(kl_target: float) -> None:
 
     before = float(surrogate().detach())
     stats = npg_step(policy.policy_parameters(), surrogate, kl, NPGConfig(kl_target=kl_target))
-    after_kl = float(kl())
+    after_kl = float(kl().detach())
     assert 0.0 < after_kl <= kl_target
     assert stats["kl"] == pytest.approx(after_kl)
     assert float(surrogate().detach()) - before >= 0.0
@@ -196,3 +196,27 @@ def test_running_normalizer_matches_batch_statistics() -> None:
         norm.update(chunk)
     torch.testing.assert_close(norm.mean.float(), x.mean(0), atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(norm.var.float(), x.var(0, unbiased=False), atol=1e-4, rtol=1e-4)
+
+
+def test_prepare_demos_flattens_and_checks_shapes() -> None:
+    import numpy as np
+
+    from ilad_bench.errors import IladBenchError
+    from ilad_bench.learning.demos import prepare_demos
+    from ilad_bench.learning.scripted import RecordedDemos
+
+    def traj(T: int, adim: int = 3, sdim: int = 5) -> dict:
+        return {"obs": {"state": np.zeros((T, sdim), np.float32), "object_pointcloud": np.zeros((T, 8, 3), np.float32)},
+                "actions": np.zeros((T, adim), np.float32), "object_id": "x"}
+
+    ds = RecordedDemos([traj(2), traj(3), traj(4)])
+    batch = prepare_demos(ds, 2, 5, 3, ("state", "object_pointcloud"))
+    assert len(batch) == 5 and batch.num_trajectories == 2
+    assert batch.traj_index.tolist() == [0, 0, 1, 1, 1] and batch.t.tolist() == [0, 1, 0, 1, 2]
+    assert len(prepare_demos(ds, 0, 5, 3, ("state",))) == 9  # 0 = all
+    with pytest.raises(IladBenchError, match="num_demos=4"):
+        prepare_demos(ds, 4, 5, 3, ("state",))
+    with pytest.raises(IladBenchError, match="actions have shape"):
+        prepare_demos(RecordedDemos([traj(2, adim=4)]), 0, 5, 3, ("state",))
+    with pytest.raises(IladBenchError, match="state has 6 dims"):
+        prepare_demos(RecordedDemos([traj(2, sdim=6)]), 0, 5, 3, ("state",))

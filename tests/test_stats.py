@@ -60,3 +60,16 @@ def test_score_matrix_requires_every_task_and_trims_runs() -> None:
     assert mat is not None and mat.shape == (2, 2)
     assert mat[:, 0].tolist() == [0.1, 0.2]
     assert stats.score_matrix(cells, ["bottle", "can"]) is None
+
+
+def test_stratified_bootstrap_resamples_within_each_task() -> None:
+    # task 0 runs {0, 1}: a resampled mean is 0, 0.5 or 1 with probability 1/4, 1/2, 1/4, so the
+    # 95% percentile interval is [0, 1]; task 1 is constant and never mixes with task 0
+    mat = np.array([[0.0, 5.0], [1.0, 5.0]])
+    lo, hi = stats.stratified_bootstrap_ci(lambda m: float(m[:, 0].mean()), mat, reps=2000)
+    assert (lo, hi) == (0.0, 1.0)
+    lo, hi = stats.stratified_bootstrap_ci(lambda m: float(m[:, 1].mean()), mat, reps=200)
+    assert (lo, hi) == (5.0, 5.0)
+    # 50% interval of the same: the middle mass is all at 0.5
+    lo, hi = stats.stratified_bootstrap_ci(lambda m: float(m[:, 0].mean()), mat, reps=2000, confidence=0.4)
+    assert (lo, hi) == (0.5, 0.5)

@@ -18,7 +18,7 @@ import trimesh
 from ilad_bench.assets.categories import CategorySpec, category_spec, check_category
 
 #: Bump when a generator changes its output: it is part of every procedural object's cache key.
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 
 _SEGMENTS = 64
 
@@ -146,9 +146,9 @@ def can(rng: np.random.Generator, spec: CategorySpec) -> trimesh.Trimesh:
     # bottom: a foot ring slightly inside the wall (recessed base)
     prof += [(R - base_chamfer - 0.001, 0.0), (R - 0.0005, base_chamfer), (R, base_chamfer + 0.001)]
     wall_top = H - rim_h - neck_h
-    n_wall = 96
     n_ridges = int(rng.integers(5, 13))
     depth = _u(rng, 0.0005, 0.0011)
+    n_wall = 10 * n_ridges + 10 if ridged else 4  # profile points: dense only where ridges need them
     for i in range(1, n_wall + 1):
         t = i / n_wall
         z = base_chamfer + 0.001 + (wall_top - base_chamfer - 0.001) * t

@@ -70,6 +70,16 @@ def guess_scale(largest_extent: float, category: str) -> tuple[float, str]:
                f"(a typical {category} is {typical} m); pass --scale to override")
 
 
+def orientation_hint(category: str, extents: "np.ndarray") -> str:
+    """A warning when the object does not stand the way its category usually does."""
+    x, y, z = (float(v) for v in extents)
+    if category in ("bottle", "can") and z < max(x, y):
+        return f"warning: this {category} is not standing (height {z:.3f} m < width {max(x, y):.3f} m); check --up"
+    if category == "remote" and z > min(x, y):
+        return f"warning: this remote is not lying flat (height {z:.3f} m is not its smallest size); check --up"
+    return ""
+
+
 def _slug(name: str) -> str:
     s = re.sub(r"[^a-zA-Z0-9_-]+", "-", name).strip("-").lower()
     if not s:
@@ -115,6 +125,9 @@ def import_mesh(file: str | Path, category: str, name: str | None = None, scale:
     meta = json.loads((asset.object_dir / "object.json").read_text())  # type: ignore[operator]
     register_import({"object_id": oid, "category": category, "split": split, "source": source,
                      "input": recipe.input, "original": str(src.resolve()), "scale_note": note})
+    hint = orientation_hint(category, asset.extents)
+    if hint:
+        note = f"{note}\n{hint}"
     return ImportResult(asset, float(scale), note, meta["stages"]["mesh"]["method"])
 
 

@@ -70,10 +70,12 @@ def voxel_remesh(mesh: trimesh.Trimesh, resolution: int) -> trimesh.Trimesh:
     pitch = float(mesh.extents.max()) / resolution
     vox = mesh.voxelized(pitch)
     grid = np.pad(vox.matrix, 4)
-    closed = ndimage.binary_closing(grid, structure=ndimage.generate_binary_structure(3, 1), iterations=2)
+    # dilate (closing holes up to ~4 voxels), fill the enclosed inside, erode back
+    closed = ndimage.binary_dilation(grid, iterations=2)
     filled = ndimage.binary_fill_holes(closed)
     if filled.sum() <= closed.sum():
         raise IladBenchError("cannot be made watertight: the surface encloses no volume even after closing holes (an open sheet or a very broken mesh); repair it in a mesh editor")
+    filled = ndimage.binary_erosion(filled, iterations=2) | (grid & filled)
     smooth = ndimage.gaussian_filter(filled.astype(np.float32), 0.8)
     verts, faces, _, _ = measure.marching_cubes(smooth, 0.5)
     origin = np.asarray(vox.transform[:3, 3]) - 4 * pitch
@@ -106,7 +108,9 @@ def make_watertight(mesh: trimesh.Trimesh, resolution: int = 96, what: str = "me
         trimesh.repair.fix_normals(b)
         if not b.is_watertight:
             trimesh.repair.fill_holes(b)
-            trimesh.repair.fix_normals(b)
+        if not b.is_watertight:
+            b = cap_boundary_loops(b)
+        trimesh.repair.fix_normals(b)
         fixed.append(b)
     if all(_is_solid(b) for b in fixed):
         if len(fixed) == 1:
@@ -121,6 +125,44 @@ def make_watertight(mesh: trimesh.Trimesh, resolution: int = 96, what: str = "me
     if not _is_solid(out):
         raise IladBenchError(f"{what}: cannot be made watertight (the voxel remesh is not closed either)")
     return out, "remeshed"
+
+
+def cap_boundary_loops(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Close every boundary loop (a missing lid or bottom, a large hole) with a fan of triangles
+    around the loop's centroid, oriented like the faces around it."""
+    faces = np.asarray(mesh.faces)
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    present = {(int(a), int(b)) for a, b in directed}
+    nxt: dict[int, int] = {}
+    for a, b in directed:
+        if (int(b), int(a)) not in present:
+            if int(a) in nxt:  # a non-manifold boundary vertex: leave it to the remesh
+                return mesh
+            nxt[int(a)] = int(b)
+    verts = [np.asarray(mesh.vertices)]
+    new_faces = [faces]
+    n = len(mesh.vertices)
+    seen: set[int] = set()
+    for start in list(nxt):
+        if start in seen:
+            continue
+        loop = [start]
+        seen.add(start)
+        while nxt.get(loop[-1]) is not None and nxt[loop[-1]] != start:
+            v = nxt[loop[-1]]
+            if v in seen:
+                return mesh
+            loop.append(v)
+            seen.add(v)
+        if nxt.get(loop[-1]) != start or len(loop) < 3:
+            return mesh
+        centre = mesh.vertices[loop].mean(axis=0)
+        verts.append(centre[None])
+        ring = np.array(loop)
+        new_faces.append(np.c_[np.roll(ring, -1), ring, np.full(len(ring), n)])
+        n += 1
+    out = trimesh.Trimesh(np.concatenate(verts), np.concatenate(new_faces), process=True)
+    return out
 
 
 def normalize_pose(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
@@ -212,7 +254,7 @@ def draw_mesh(ax: Any, meshes: list[trimesh.Trimesh], colors: list[Any], view: t
     allv = np.concatenate([m.vertices for m in meshes])
     for mesh, col in zip(meshes, colors):
         tri = mesh.vertices[mesh.faces]
-        shade = 0.35 + 0.65 * np.clip(mesh.face_normals @ light, 0, 1)
+        shade = 0.35 + 0.65 * np.abs(mesh.face_normals @ light)
         fc = np.clip(np.asarray(col)[None, :3] * shade[:, None], 0, 1)
         ax.add_collection3d(Poly3DCollection(tri, facecolors=fc, edgecolors="none", linewidths=0))
     lo, hi = allv.min(0), allv.max(0)
@@ -225,6 +267,10 @@ def draw_mesh(ax: Any, meshes: list[trimesh.Trimesh], colors: list[Any], view: t
     ax.set_axis_off()
 
 
+#: Bump when the thumbnail drawing changes (part of the thumbnail stage key).
+THUMBNAIL_VERSION = 2
+
+
 def thumbnail_png(visual: trimesh.Trimesh, hulls: list[trimesh.Trimesh], title: str, size_px: int = 200) -> bytes:
     """A two-panel PNG: the visual mesh (grey) and its convex parts (coloured)."""
     import matplotlib
@@ -235,9 +281,10 @@ def thumbnail_png(visual: trimesh.Trimesh, hulls: list[trimesh.Trimesh], title: 
     fig = Figure(figsize=(2 * size_px / 100, size_px / 100 + 0.2), dpi=100)
     ax1 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2, projection="3d")
-    vis = visual.simplify_quadric_decimation(face_count=3000) if len(visual.faces) > 6000 and _has_decimation() else visual
+    vis = _decimated(visual, 4000)
     draw_mesh(ax1, [vis], [np.array([0.75, 0.75, 0.78])])
-    draw_mesh(ax2, hulls, [_PALETTE[i % len(_PALETTE)] for i in range(len(hulls))])
+    per_hull = max(60, 2500 // max(len(hulls), 1))
+    draw_mesh(ax2, [_decimated(h, per_hull) for h in hulls], [_PALETTE[i % len(_PALETTE)] for i in range(len(hulls))])
     fig.suptitle(title, fontsize=8)
     fig.subplots_adjust(0, 0, 1, 0.92, 0, 0)
     buf = io.BytesIO()
@@ -245,9 +292,8 @@ def thumbnail_png(visual: trimesh.Trimesh, hulls: list[trimesh.Trimesh], title: 
     return buf.getvalue()
 
 
-def _has_decimation() -> bool:
-    try:
-        import fast_simplification  # noqa: F401
-    except ImportError:
-        return False
-    return True
+def _decimated(mesh: trimesh.Trimesh, faces: int) -> trimesh.Trimesh:
+    """A lighter copy for drawing only (quadric decimation)."""
+    if len(mesh.faces) <= faces:
+        return mesh
+    return mesh.simplify_quadric_decimation(face_count=faces)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import fcntl
+import io
 import json
 import shutil
 from contextlib import contextmanager
@@ -277,16 +278,15 @@ def build_object(recipe: Recipe, params: dict[str, Any] | None = None, thumbnail
         key = hash_json({"mesh": mesh_sha, "n": params["n_points"], "seed": params["points_seed"]})
         if not _stage_ok(meta, "points", key, d):
             pts, nrm = processing.surface_samples(vis(), params["n_points"], params["points_seed"])
-            import io as _io
-
-            buf = _io.BytesIO()
+            buf = io.BytesIO()
             np.savez_compressed(buf, points=pts, normals=nrm)
             atomic_write_bytes(d / "points.npz", buf.getvalue())
             stages["points"] = {"key": key, "files": {"points.npz": sha256_file(d / "points.npz")}}
             redone.append("points")
         # 5. thumbnail
         if thumbnail:
-            key = hash_json({"mesh": mesh_sha, "hulls": [stages["hulls"]["files"][f] for f in hull_files]})
+            key = hash_json({"mesh": mesh_sha, "hulls": [stages["hulls"]["files"][f] for f in hull_files],
+                             "version": processing.THUMBNAIL_VERSION})
             if not _stage_ok(meta, "thumb", key, d):
                 png = processing.thumbnail_png(vis(), [_load_obj(d / f) for f in hull_files], recipe.object_id)
                 atomic_write_bytes(d / "thumb.png", png)

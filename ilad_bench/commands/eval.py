@@ -68,7 +68,7 @@ class _RecordingEnv:
 def main(argv: list[str]) -> int:
     """Evaluate and print the result."""
     from ilad_bench.harness.evaluate import evaluate
-    from ilad_bench.harness.job import SPLIT_SEED_OFFSET, build_config, job_from_run_dir, make_tasks
+    from ilad_bench.harness.job import SPLIT_SEED_OFFSET, job_from_run_dir, make_tasks
     from ilad_bench.harness.store import FileCheckpointStore
     from ilad_bench.io import atomic_write_json
 

@@ -45,6 +45,8 @@ class RunConfig:
     """Ray cluster address ("auto" after `ray start`, or "ray://host:10001"); default: a local instance."""
     out: Path | None = None
     """Root of the run folders (default: $ILAD_BENCH_RUNS/<profile>, i.e. runs/<profile>)."""
+    table: bool = True
+    """Print the main table of everything finished under --out at the end."""
 
 
 def make_jobs(cfg: RunConfig, command: str = "") -> list:
@@ -82,4 +84,9 @@ def main(argv: list[str]) -> int:
         print(f"FAILED {r['job']}: {r['error']}\n{r.get('traceback', '')}", file=sys.stderr)
     if not failed:
         print(f"all {len(results)} job(s) finished; tables: ilad-bench table --runs {jobs[0].out}", file=sys.stderr)
+    if cfg.table:
+        from ilad_bench.harness import results as results_mod, tables
+
+        found, _ = results_mod.collect(Path(jobs[0].out))
+        sys.stdout.write(tables.render(tables.build(found, reps=1000), "markdown"))
     return 1 if failed else 0

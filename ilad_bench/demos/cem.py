@@ -10,7 +10,10 @@ lowest-cost ones, repeat a few iterations; execute the first action of the best 
 replan from the new state warm-started with the shifted plan; stop when the cost of the
 executed state is below delta (0.06).
 
-The "w/o grasp poses" ablation (Tab. 3) swaps the first term for the palm-to-object distance.
+The "w/o grasp poses" ablation (Tab. 3) swaps the first term for the palm-to-object distance,
+counted once per keypoint (x17) so that the same delta means the same distance scale as the
+grasp term; a plain ||palm - p||^2 is below 0.06 already at the task's start (palm 0.22 m above
+the object), which would make empty demos.
 """
 
 from __future__ import annotations
@@ -70,11 +73,12 @@ def grasp_cost(target_keypoints: torch.Tensor, p1: torch.Tensor, lam: float = LA
     return cost
 
 
-def palm_cost(p1: torch.Tensor, lam: float = LAMBDA) -> CostFn:
-    """Ablation without grasp poses: ||palm_K - p_K||^2 + lam ||p_K - p_1||^2 (keypoint 0 is the palm)."""
+def palm_cost(p1: torch.Tensor, lam: float = LAMBDA, num_keypoints: int = 17) -> CostFn:
+    """Ablation without grasp poses: 17 ||palm_K - p_K||^2 + lam ||p_K - p_1||^2 (keypoint 0 is
+    the palm centre)."""
 
     def cost(kp: torch.Tensor, obj: torch.Tensor) -> torch.Tensor:
-        return ((kp[..., 0, :] - obj) ** 2).sum(-1) + lam * ((obj - p1) ** 2).sum(-1)
+        return num_keypoints * ((kp[..., 0, :] - obj) ** 2).sum(-1) + lam * ((obj - p1) ** 2).sum(-1)
 
     return cost
 

@@ -191,3 +191,30 @@ def load_checkpoint(path: Path) -> tuple[GraspCVAE, dict]:
         raise IladBenchError(f"GraspCVAE checkpoint {path} is unreadable ({e}); retrain with `ilad-bench grasps train-cvae`") from e
     model.eval()
     return model, ckpt
+
+
+def object_points(asset, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(centre (3,), centred surface points (n, 3)) of an object: the CVAE's input."""
+    center = np.asarray(asset.surface_points(4096, seed=1).mean(0), dtype=np.float32)
+    return center, (asset.surface_points(n, seed=0) - center).astype(np.float32)
+
+
+def cvae_grasps(model: GraspCVAE, asset, n: int, generator: torch.Generator | None = None, refine_steps: int = 50) -> Grasps:
+    """Sample `n` grasps for any object (seen or not) and refine them with the synthesis
+    energy for `refine_steps` noise-free steps (GraspTTA's test-time adaptation)."""
+    from ilad_bench.demos.energy import ObjectSDF
+    from ilad_bench.demos.hand_model import hand_model
+    from ilad_bench.demos.synthesis import optimize
+
+    hand = hand_model()
+    center, pts = object_points(asset, model.cfg.num_points)
+    v = model.sample(torch.as_tensor(pts), n, generator)
+    wp, wr, q = vectors_to_grasps(v, center, hand)
+    if refine_steps > 0:
+        sdf = ObjectSDF.from_mesh_file(asset.visual_mesh)
+        gen = generator if generator is not None else torch.Generator().manual_seed(0)
+        wp, wr, q, e = optimize(hand, sdf, wp, wr, q, refine_steps, 5e-3, 0.0, gen)
+        energy = e["total"].numpy()
+    else:
+        energy = np.full(n, np.nan, dtype=np.float32)
+    return Grasps(wp.numpy().astype(np.float32), wr.numpy().astype(np.float32), q.numpy().astype(np.float32), energy.astype(np.float32))

@@ -97,6 +97,8 @@ class EnergyWeights:
     """Joint-limit violation."""
     palm: float = 10.0
     """Palm-facing term: the palm normal points at the object (keeps grasps palm-first)."""
+    table: float = 100.0
+    """Penetration of the hand below the table plane of the object's resting pose."""
 
 
 def _skew(v: torch.Tensor) -> torch.Tensor:
@@ -123,16 +125,25 @@ def grasp_energy(
     wrist_rot: torch.Tensor,
     qpos: torch.Tensor,
     weights: EnergyWeights | None = None,
+    planes: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
-    """All energy terms, each (B,), and their weighted sum under "total"."""
+    """All energy terms, each (B,), and their weighted sum under "total". `planes` (B, 4):
+    per candidate the table plane (n, h) of a resting pose in the object frame (n.x + h >= 0 is
+    above the table); without it there is no table term."""
     w = weights or EnergyWeights()
     tf = hand.link_transforms(wrist_pos, wrist_rot, qpos)
     contacts = hand.contact_points(tf)
     d_c, n_c = sdf.query(contacts)
     e_dis = d_c.abs().sum(-1)
     e_fc = force_closure_residual(contacts, n_c, sdf.center)
-    d_s, _ = sdf.query(hand.surface_points(tf))
+    surf = hand.surface_points(tf)
+    d_s, _ = sdf.query(surf)
     e_pen = torch.relu(-d_s).sum(-1)
+    if planes is not None:
+        height = (surf * planes[:, None, :3]).sum(-1) + planes[:, None, 3]
+        e_table = torch.relu(0.005 - height).sum(-1)
+    else:
+        e_table = torch.zeros_like(e_pen)
     sph = hand.spheres(tf)
     i, j = hand.sphere_pairs
     gap = (sph[:, i] - sph[:, j]).norm(dim=-1)
@@ -141,8 +152,9 @@ def grasp_energy(
     palm = hand.palm_face(tf)
     d_p, n_p = sdf.query(palm)
     e_palm = torch.relu((hand.palm_normal(wrist_rot) * n_p).sum(-1) + 0.5)  # normal should oppose outward normal
-    total = w.fc * e_fc + w.dis * e_dis + w.pen * e_pen + w.spen * e_spen + w.joint * e_joint + w.palm * e_palm
+    total = w.fc * e_fc + w.dis * e_dis + w.pen * e_pen + w.spen * e_spen + w.joint * e_joint + w.palm * e_palm + w.table * e_table
     return {
+        "table": e_table,
         "total": total,
         "fc": e_fc,
         "dis": e_dis,

@@ -54,18 +54,18 @@ PROFILES: dict[str, DemoProfile] = {
     "smoke": DemoProfile(
         CEMConfig(samples=24, elites=4, horizon=3, iterations=2, max_steps=60),
         RRTConfig(max_nodes=3000),
-        SynthesisConfig(batch=24, steps=150),
-        ValidationConfig(batch=12, hold_s=0.5),
+        SynthesisConfig(batch=32, steps=150),
+        ValidationConfig(batch=12),
         train_objects=2,
     ),
     "quick": DemoProfile(
         CEMConfig(samples=64, elites=8, horizon=5, iterations=2, max_steps=80),
         RRTConfig(),
-        SynthesisConfig(batch=64, steps=200),
+        SynthesisConfig(batch=48),
         ValidationConfig(),
         train_objects=10,
     ),
-    "paper": DemoProfile(CEMConfig(), RRTConfig(), SynthesisConfig(), ValidationConfig(), train_objects=0),
+    "paper": DemoProfile(CEMConfig(), RRTConfig(), SynthesisConfig(batch=64), ValidationConfig(), train_objects=0),
 }
 
 
@@ -133,7 +133,7 @@ def dataset_dir(spec: DemoSpec, out: str | Path | None = None) -> Path:
 class DemoWorker:
     """Makes demo attempts: the executing env, the planning env and the grasp library."""
 
-    def __init__(self, spec: DemoSpec, backend: str = "physx_cpu") -> None:
+    def __init__(self, spec: DemoSpec) -> None:
         from ilad_bench.demos.hand_model import hand_model
         from ilad_bench.demos.sim import CPURolloutSim, make_task_env
 
@@ -146,7 +146,11 @@ class DemoWorker:
         self.plan_env = make_task_env(spec.category, self.ids, spec.split, obs_mode="none", reward_mode="none")
         self.sim = CPURolloutSim(self.plan_env)
         self.hand = hand_model()
+        from mani_skill.utils import gym_utils
+
+        self.max_episode_steps = int(gym_utils.find_max_episode_steps_value(self.env))
         self._grasps: dict[str, Any] = {}
+        self._sdfs: dict[str, Any] = {}
 
     def env_info(self) -> dict[str, Any]:
         """ManiSkill's `env_info` of the recorded task."""
@@ -155,22 +159,23 @@ class DemoWorker:
         return {
             "env_id": self.env.unwrapped.spec.id,
             "env_kwargs": task_env_kwargs(self.ids, self.spec.split),
-            "max_episode_steps": int(self.env.spec.max_episode_steps),
+            "max_episode_steps": self.max_episode_steps,
         }
 
-    def grasps_for(self, asset):
-        """Valid grasps of an object (synthesized and validated on first use)."""
+    def grasps_for(self, asset, rest_index: int):
+        """Valid grasps of an object in one resting pose (synthesized and validated on first use)."""
         from ilad_bench.demos.library import object_grasps
 
-        if asset.object_id not in self._grasps:
-            self._grasps[asset.object_id] = object_grasps(asset, self.profile.synthesis, self.profile.validation)
-        return self._grasps[asset.object_id]
+        key = f"{asset.object_id}/{rest_index}"
+        if key not in self._grasps:
+            self._grasps[key] = object_grasps(asset, self.profile.synthesis, self.profile.validation, rest_index=rest_index)
+        return self._grasps[key]
 
     def attempt(self, index: int, parts_dir: Path) -> dict[str, Any]:
         """Run attempt `index` (its reset seed is derived from it); write its part if it
         reaches delta. Returns the log record."""
         from ilad_bench.demos.dataset import stack_states, write_part
-        from ilad_bench.demos.sim import place_grasps
+        from ilad_bench.demos.sim import place_grasps, rest_index_of
 
         t0 = time.perf_counter()
         self.sim.seconds = 0.0
@@ -185,7 +190,7 @@ class DemoWorker:
         grasp_index = -1
         t_grasp = time.perf_counter()
         if self.spec.grasp_pose:
-            lib = self.grasps_for(asset)
+            lib = self.grasps_for(asset, rest_index_of(env, asset))
             g = lib.grasps
             if len(g) == 0:
                 return dict(rec, status="failed", reason=f"no valid grasp for {asset.object_id}", seconds=time.perf_counter() - t0)
@@ -204,7 +209,7 @@ class DemoWorker:
         states = [u.get_state_dict()]
         observations = [{k: v[0].cpu().numpy() for k, v in obs.items()}]
         actions, rewards, terms, truncs, succ, fail, obj_moves = [], [], [], [], [], [], []
-        max_steps = min(self.cem_cfg.max_steps, int(env.spec.max_episode_steps))
+        max_steps = min(self.cem_cfg.max_steps, self.max_episode_steps)
 
         def now_cost() -> float:
             return float(cost(u.agent.keypoint_positions().cpu().float(), u.object_position().cpu().float())[0])
@@ -232,7 +237,9 @@ class DemoWorker:
                 if done:
                     break
         else:
+            t_rrt = time.perf_counter()
             path = self._rrt_path(target_q, rng, asset)
+            self.sim.seconds += time.perf_counter() - t_rrt
             if path is None:
                 return dict(rec, status="failed", reason="RRT found no collision-free path", seconds=time.perf_counter() - t0)
             from ilad_bench.tasks.agents import floating_allegro as fa
@@ -253,6 +260,8 @@ class DemoWorker:
                    seconds=time.perf_counter() - t0, plan_seconds=self.sim.seconds, grasp_seconds=t_grasp, grasp_index=grasp_index)
         if c >= self.spec.delta:
             return dict(rec, status="failed", reason=f"cost {c:.4f} still above delta {self.spec.delta} after {len(actions)} steps")
+        if not actions:
+            return dict(rec, status="failed", reason=f"cost {c:.4f} already below delta at the reset: nothing to demonstrate")
         episode = {
             "episode_seed": seed,
             "reset_kwargs": {"seed": seed, "options": {}},
@@ -292,7 +301,9 @@ class DemoWorker:
         from ilad_bench.demos.hand_model import float_qpos_to_wrist
 
         u = self.env.unwrapped
-        sdf = ObjectSDF.from_mesh_file(asset.visual_mesh)
+        if asset.object_id not in self._sdfs:
+            self._sdfs[asset.object_id] = ObjectSDF.from_mesh_file(asset.visual_mesh)
+        sdf = self._sdfs[asset.object_id]
         pose = u.obj.pose.raw_pose[0].cpu().float()
         r_obj, p_obj = quaternion_to_matrix(pose[3:7]), pose[:3]
         root = u.agent.robot.pose.raw_pose[0, :3].cpu().float()

@@ -49,8 +49,16 @@ class ObjectGrasps:
         }
 
 
-def library_path(asset, syn: SynthesisConfig, val: ValidationConfig) -> Path:
-    """Where the grasps of `asset` under these settings are cached."""
+def _rest_hash(asset) -> str:
+    from ilad_bench.io import sha256_bytes
+    from ilad_bench.tasks.resting import resting_poses
+
+    return sha256_bytes(np.ascontiguousarray(resting_poses(asset), dtype=np.float64).tobytes())
+
+
+def library_path(asset, syn: SynthesisConfig, val: ValidationConfig, rest_index: int | None = None) -> Path:
+    """Where the grasps of `asset` under these settings are cached (`rest_index`: grasps made
+    for that resting pose only; None: candidates cycle through all resting poses)."""
     key = hash_json(
         {
             "mesh": sha256_file(asset.visual_mesh),
@@ -58,10 +66,13 @@ def library_path(asset, syn: SynthesisConfig, val: ValidationConfig) -> Path:
             "mass": float(asset.mass_kg),
             "syn": dataclasses.asdict(syn),
             "val": dataclasses.asdict(val),
+            "rest": _rest_hash(asset),
+            "rest_index": rest_index,
             "v": LIBRARY_VERSION,
         }
     )[:16]
-    return paths.cache_dir() / "grasps" / asset.category / f"{asset.object_id}-{key}.npz"
+    tag = "all" if rest_index is None else f"r{rest_index:02d}"
+    return paths.cache_dir() / "grasps" / asset.category / f"{asset.object_id}-{tag}-{key}.npz"
 
 
 def _read(path: Path, object_id: str) -> ObjectGrasps:
@@ -73,11 +84,15 @@ def _read(path: Path, object_id: str) -> ObjectGrasps:
         raise IladBenchError(f"grasp file {path} is unreadable ({e}); delete it and run `ilad-bench grasps synthesize` again") from e
 
 
-def object_grasps(asset, syn: SynthesisConfig | None = None, val: ValidationConfig | None = None, build: bool = True) -> ObjectGrasps:
-    """Validated grasps of one object, synthesized and tested if not cached (when `build`)."""
+def object_grasps(
+    asset, syn: SynthesisConfig | None = None, val: ValidationConfig | None = None, build: bool = True, rest_index: int | None = None
+) -> ObjectGrasps:
+    """Validated grasps of one object, synthesized and tested if not cached (when `build`).
+    Each candidate stays above the table of one resting pose (`tasks.resting`): of pose
+    `rest_index`, or cycling through all of them when None."""
     syn = syn or SynthesisConfig()
     val = val or ValidationConfig()
-    path = library_path(asset, syn, val)
+    path = library_path(asset, syn, val, rest_index)
     if path.exists():
         return _read(path, asset.object_id)
     if not build:
@@ -87,8 +102,13 @@ def object_grasps(asset, syn: SynthesisConfig | None = None, val: ValidationConf
     from ilad_bench.demos.synthesis import synthesize
     from ilad_bench.demos.validate import validate_grasps
 
+    from ilad_bench.tasks.resting import resting_poses
+
     sdf = ObjectSDF.from_mesh_file(asset.visual_mesh)
-    cand, keep = synthesize(hand_model(), sdf, syn)
+    rest = resting_poses(asset)
+    if rest_index is not None:
+        rest = rest[rest_index : rest_index + 1]
+    cand, keep = synthesize(hand_model(), sdf, syn, rest_poses=rest)
     passing = cand.subset(keep)
     valid = np.zeros(len(cand), dtype=bool)
     disp = np.full(len(cand), np.inf)

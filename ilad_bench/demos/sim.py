@@ -2,23 +2,23 @@
 candidate action sequences from a saved state (save/restore), and place a target grasp in the
 world.
 
-On the CPU one planning environment (a second copy of the task, same objects and seed) replays
-the candidates one after another from the executing environment's state; the executing
-environment itself is never restored, so the recorded demo is exactly what a replay from its
-initial state produces. With `physx_cuda` the planning environment has one parallel scene per
-candidate and simulates them all at once.
+One planning environment (a second copy of the task, same objects) replays the candidates one
+after another from the executing environment's state; the executing environment itself is never
+restored, so the recorded demo is exactly what a replay from its initial state produces. On the
+CPU, throughput comes from running attempts in parallel worker processes (one pair of envs
+each). Batched candidates on a physx_cuda planning env (one scene per candidate) are not
+available yet: that path needs a GPU to be tested on.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from typing import Any
 
 import numpy as np
 import torch
 
-from ilad_bench.demos.hand_model import HandModel, float_qpos_to_wrist, wrist_to_float_qpos
+from ilad_bench.demos.hand_model import HandModel, wrist_to_float_qpos
 from ilad_bench.errors import IladBenchError
 
 CONTROL_MODE = "pd_joint_delta_pos"
@@ -87,63 +87,6 @@ class CPURolloutSim:
         return torch.stack(kps).cpu().float(), torch.stack(objs).cpu().float()
 
 
-class GPURolloutSim:
-    """All candidates at once: a physx_cuda copy of the task with one scene per candidate,
-    all holding the demo's object; the executing (CPU) env's state is broadcast to every scene."""
-
-    def __init__(self, env, object_key: str) -> None:
-        self.env = env.unwrapped
-        self.object_key = object_key
-        self.seconds = 0.0
-
-    def _broadcast(self, state: dict) -> dict:
-        n = self.env.num_envs
-        out: dict = {"actors": {}, "articulations": {}}
-        for kind in ("actors", "articulations"):
-            for name, v in state[kind].items():
-                if kind == "actors" and name.startswith("object-"):
-                    if name != self.object_key:
-                        continue
-                    name = "object"
-                if name in ("goal_site",):
-                    continue
-                out[kind][name] = torch.as_tensor(v, device=self.env.device).reshape(1, -1).expand(n, -1).clone()
-        if "task" in state:
-            out["task"] = {
-                k: torch.as_tensor(v, device=self.env.device).reshape(1, -1).expand(n, -1).clone()
-                for k, v in state["task"].items()
-                if k != "asset_idx"
-            }
-            out["task"]["asset_idx"] = self.env.asset_idx.float()[:, None].clone()
-        return out
-
-    def rollout(self, state: dict, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        """See `ilad_bench.demos.cem.RolloutSim`; len(actions) must equal the env's num_envs."""
-        t0 = time.perf_counter()
-        u = self.env
-        if len(actions) != u.num_envs:
-            raise IladBenchError(f"GPU planning env has {u.num_envs} scenes but got {len(actions)} candidates")
-        u.set_state_dict(self._broadcast(state))
-        acts = torch.as_tensor(actions, dtype=torch.float32, device=u.device)
-        for k in range(acts.shape[1]):
-            u._step_action(acts[:, k])
-        kp, obj = u.agent.keypoint_positions().cpu().float(), u.object_position().cpu().float()
-        self.seconds += time.perf_counter() - t0
-        return kp, obj
-
-
-@dataclasses.dataclass
-class WorldGrasp:
-    """A target grasp placed in the world for the current episode."""
-
-    qpos: np.ndarray
-    """(22,) floating-hand qpos (relative to the agent's root)."""
-    keypoints: torch.Tensor
-    """(17, 3) world keypoints j^h."""
-    index: int
-    """Index in the object's valid grasps."""
-
-
 def _euler_alternative(q22: torch.Tensor) -> torch.Tensor:
     """The other Euler triple for the same rotation, (a+pi, pi-b, c+pi) wrapped to (-pi, pi]."""
     out = q22.clone()
@@ -181,3 +124,17 @@ def place_grasps(hand: HandModel, env, wrist_pos: np.ndarray, wrist_rot: np.ndar
     q22 = torch.where(use_alt[:, None], alt, q22)
     within = (q22[:, :3].abs() < fa.BASE_TRANSLATION_LIMIT).all(-1)
     return q22, kp, above & within
+
+
+def rest_index_of(env, asset) -> int:
+    """Which of the object's resting poses (`tasks.resting`) the episode started in: the one
+    whose up axis in the object frame matches (a yaw about the vertical does not change it)."""
+    from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
+
+    from ilad_bench.tasks.resting import resting_poses
+
+    q = env.unwrapped.obj.pose.raw_pose[0, 3:7].cpu().float()
+    up_now = quaternion_to_matrix(q)[2, :]
+    rest = torch.as_tensor(resting_poses(asset)[:, 3:7], dtype=torch.float32)
+    ups = quaternion_to_matrix(rest)[:, 2, :]
+    return int(torch.argmax(ups @ up_now))

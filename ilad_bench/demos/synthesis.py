@@ -25,9 +25,9 @@ class SynthesisConfig:
 
     batch: int = 128
     """Candidates optimized together per object."""
-    steps: int = 250
+    steps: int = 200
     """Optimization steps."""
-    lr: float = 5e-3
+    lr: float = 1e-2
     """Adam step size (translation in m, 6-D rotation and joint angles in their units)."""
     temperature: float = 2e-3
     """Initial Langevin noise scale; decays linearly to zero."""
@@ -89,17 +89,27 @@ def _look_rotation(normal: torch.Tensor, roll: torch.Tensor) -> torch.Tensor:
     return torch.stack([normal, y, z], dim=-1)
 
 
-def initial_poses(hand: HandModel, sdf: ObjectSDF, cfg: SynthesisConfig, gen: torch.Generator) -> tuple[torch.Tensor, ...]:
-    """Wrist poses spread around the object, palm facing it, fingers half open. Returns
+def initial_poses(
+    hand: HandModel, sdf: ObjectSDF, cfg: SynthesisConfig, gen: torch.Generator, up: torch.Tensor | None = None
+) -> tuple[torch.Tensor, ...]:
+    """Wrist poses spread around the object, palm facing it, fingers half open: approach
+    directions above the table (`up` (B, 3): the world up axis in the object frame of each
+    candidate's resting pose; default +z), `cfg.top_fraction` of them from nearly straight above,
+    aimed at random points of the object's middle, random roll about the palm normal. Returns
     (wrist_pos (B,3), wrist_rot (B,3,3), qpos (B,16))."""
     b = cfg.batch
+    if up is None:
+        up = torch.tensor([0.0, 0.0, 1.0]).expand(b, 3)
     lo, hi = torch.tensor(sdf.bounds[0]), torch.tensor(sdf.bounds[1])
     top = torch.rand(b, generator=gen) < cfg.top_fraction
     theta = torch.rand(b, generator=gen) * 2 * math.pi
-    elev = torch.where(top, 1.2 + 0.35 * torch.rand(b, generator=gen), 0.5 * (torch.rand(b, generator=gen) - 0.5))
-    d = torch.stack([elev.cos() * theta.cos(), elev.cos() * theta.sin(), elev.sin()], -1)  # approach from d
-    height = lo[2] + (hi[2] - lo[2]) * torch.where(top, torch.full((b,), 0.5), 0.15 + 0.7 * torch.rand(b, generator=gen))
-    aim = torch.stack([torch.full((b,), float(sdf.center[0])), torch.full((b,), float(sdf.center[1])), height], -1)
+    elev = torch.where(top, 1.2 + 0.35 * torch.rand(b, generator=gen), 0.1 + 0.8 * torch.rand(b, generator=gen))
+    ref = torch.where((up[:, 2:3].abs() > 0.9), torch.tensor([1.0, 0.0, 0.0]), torch.tensor([0.0, 0.0, 1.0]))
+    e1 = torch.nn.functional.normalize(ref - (ref * up).sum(-1, keepdim=True) * up, dim=-1)
+    e2 = torch.cross(up, e1, dim=-1)
+    horiz = theta.cos()[:, None] * e1 + theta.sin()[:, None] * e2
+    d = elev.cos()[:, None] * horiz + elev.sin()[:, None] * up  # approach from direction d
+    aim = (lo + hi) / 2 + (torch.rand(b, 3, generator=gen) - 0.5) * 0.6 * (hi - lo)
     # distance from the aim point to the surface along d, from the surface samples
     rel = sdf.surface[None] - aim[:, None]
     along = (rel * d[:, None]).sum(-1)
@@ -128,6 +138,7 @@ def optimize(
     temperature: float,
     gen: torch.Generator,
     weights: EnergyWeights | None = None,
+    planes: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
     """Annealed noisy gradient descent on the grasp energy (Adam steps plus Langevin noise
     decaying linearly to zero; joint angles kept within limits). Returns the final
@@ -140,7 +151,7 @@ def optimize(
         frac = 1.0 - step / max(1, steps - 1)
         for g in opt.param_groups:
             g["lr"] = lr * (0.2 + 0.8 * frac)
-        e = grasp_energy(hand, sdf, params[0], rot6d_to_matrix(params[1]), params[2], weights)
+        e = grasp_energy(hand, sdf, params[0], rot6d_to_matrix(params[1]), params[2], weights, planes)
         opt.zero_grad()
         e["total"].sum().backward()
         opt.step()
@@ -151,21 +162,38 @@ def optimize(
             params[2].copy_(hand.clamp_qpos(params[2]))
     with torch.no_grad():
         rot = rot6d_to_matrix(params[1])
-        e = grasp_energy(hand, sdf, params[0], rot, params[2], weights)
+        e = grasp_energy(hand, sdf, params[0], rot, params[2], weights, planes)
     return params[0].detach(), rot, params[2].detach(), e
 
 
 def passes(e: dict[str, torch.Tensor], cfg: SynthesisConfig) -> np.ndarray:
     """Candidates whose penetration, contact distance and self-penetration pass the thresholds."""
-    return ((e["pen"] < cfg.max_pen) & (e["dis"] < cfg.max_dis) & (e["spen"] < cfg.max_spen)).numpy()
+    return ((e["pen"] < cfg.max_pen) & (e["dis"] < cfg.max_dis) & (e["spen"] < cfg.max_spen) & (e["table"] < cfg.max_pen)).numpy()
 
 
-def synthesize(hand: HandModel, sdf: ObjectSDF, cfg: SynthesisConfig | None = None, weights: EnergyWeights | None = None) -> tuple[Grasps, np.ndarray]:
-    """Optimize `cfg.batch` grasps on one object. Returns (all candidates in the object frame,
-    (B,) bool mask of those passing the energy thresholds)."""
+def table_planes(rest_poses: np.ndarray, n: int) -> torch.Tensor:
+    """(n, 4) table planes (up axis, height) in the object frame, cycling through resting poses
+    (R, >=7) given as [position, quaternion wxyz] of the object in the world (table top z = 0)."""
+    from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
+
+    r = quaternion_to_matrix(torch.as_tensor(rest_poses[:, 3:7], dtype=torch.float32))  # (R, 3, 3)
+    up = r[:, 2, :]  # world z in object coordinates: row 2 of R
+    h = torch.as_tensor(rest_poses[:, 2], dtype=torch.float32)
+    planes = torch.cat([up, h[:, None]], -1)
+    return planes[torch.arange(n) % len(planes)]
+
+
+def synthesize(
+    hand: HandModel, sdf: ObjectSDF, cfg: SynthesisConfig | None = None, weights: EnergyWeights | None = None,
+    rest_poses: np.ndarray | None = None,
+) -> tuple[Grasps, np.ndarray]:
+    """Optimize `cfg.batch` grasps on one object. With `rest_poses` (R, 7+) each candidate
+    belongs to one resting pose on the table and must stay above it. Returns (all candidates in
+    the object frame, (B,) bool mask of those passing the energy thresholds)."""
     cfg = cfg or SynthesisConfig()
     gen = torch.Generator().manual_seed(cfg.seed)
-    wp, rot, q = initial_poses(hand, sdf, cfg, gen)
-    wp, rot, q, e = optimize(hand, sdf, wp, rot, q, cfg.steps, cfg.lr, cfg.temperature, gen, weights)
+    planes = table_planes(rest_poses, cfg.batch) if rest_poses is not None else None
+    wp, rot, q = initial_poses(hand, sdf, cfg, gen, None if planes is None else planes[:, :3])
+    wp, rot, q, e = optimize(hand, sdf, wp, rot, q, cfg.steps, cfg.lr, cfg.temperature, gen, weights, planes)
     allg = Grasps(wp.numpy(), rot.numpy(), q.numpy(), e["total"].numpy())
     return allg, passes(e, cfg)

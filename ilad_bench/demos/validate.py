@@ -28,9 +28,9 @@ class ValidationConfig:
 
     squeeze: float = 0.15
     """Extra closing of the flexion joints beyond the grasp (rad)."""
-    close_s: float = 0.25
+    close_s: float = 0.2
     """Time to close the fingers before the load (s)."""
-    hold_s: float = 1.0
+    hold_s: float = 0.5
     """Time the object is pulled by its weight (s)."""
     max_displacement: float = 0.02
     """Largest allowed object displacement in any direction (m)."""

@@ -10,16 +10,16 @@ the method from its newest checkpoint, a trained one goes straight to the final 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
 import math
-import os
 import random
 import re
 import time
 import traceback
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -290,14 +290,41 @@ class _Progress:
         total = f"/{self.total}" if self.total else ""
         eta = ""
         if self.total and rate > 0:
-            eta = f"  left ~{_fmt_s((self.total - it) / rate)}"
+            eta = f"  left ~{_fmt_s((self.total - it - 1) / rate)}"
         succ = "" if self.success is None else f"  train success {self.success:.2f}"
-        self.logger.info(f"it {it}{total}  {rate * 60:.1f} it/min{succ}{eta}")
+        # iteration `it` counts from 0: it + 1 iterations are done
+        self.logger.info(f"iteration {it + 1}{total}  {rate * 60:.1f} it/min{succ}{eta}")
+
+
+@contextlib.contextmanager
+def _rng_preserved() -> Iterator[None]:
+    """Restore the torch, numpy and `random` global RNG states on exit."""
+    import torch
+
+    np_state, py_state = np.random.get_state(), random.getstate()
+    with torch.random.fork_rng(devices=[]):
+        try:
+            yield
+        finally:
+            np.random.set_state(np_state)
+            random.setstate(py_state)
 
 
 def _fmt_s(s: float) -> str:
     s = max(0, int(s))
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+#: Settings that change how a job runs but not its result; left out of the config hash.
+NOT_HASHED = {"harness": ("progress_every_s", "torch_threads", "keep_checkpoints"), "demos": ("workers",)}
+
+
+def _result_relevant(config: dict[str, Any]) -> dict[str, Any]:
+    prof = {k: (dict(v) if isinstance(v, dict) else v) for k, v in config["profile"].items()}
+    for section, keys in NOT_HASHED.items():
+        for k in keys:
+            prof.get(section, {}).pop(k, None)
+    return {**config, "profile": prof}
 
 
 def run_job(job: Job) -> dict[str, Any]:
@@ -313,9 +340,6 @@ def run_job(job: Job) -> dict[str, Any]:
 def _run_job(job: Job) -> dict[str, Any]:
     spec, cfg, variant, run_dir = job.resolve()
     summary = {"job": job.name, "run_dir": str(run_dir)}
-    if is_done(run_dir):
-        res = read_json(run_dir / RESULT_FILE)
-        return {**summary, "status": "skipped", "success_at_end": res["success_at_end"]}
     prof = job.profile
     h = prof["harness"]
     config = {
@@ -328,7 +352,7 @@ def _run_job(job: Job) -> dict[str, Any]:
         "profile": prof,
         "method_config": dataclasses.asdict(cfg),
     }
-    config_hash = hash_json(config)
+    config_hash = hash_json(_result_relevant(config))
     cfg_file = run_dir / "config.json"
     if cfg_file.exists():
         try:
@@ -339,6 +363,9 @@ def _run_job(job: Job) -> dict[str, Any]:
             raise IladBenchError(
                 f"{run_dir} holds a run with a different configuration; use another --out, or delete the folder to restart it"
             )
+    if is_done(run_dir):
+        res = read_json(run_dir / RESULT_FILE)
+        return {**summary, "status": "skipped", "success_at_end": res["success_at_end"]}
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(cfg_file, {**config, "config_hash": config_hash})
     atomic_write_text(run_dir / "command.txt", job.command + "\n")
@@ -379,9 +406,11 @@ def _run_job(job: Job) -> dict[str, Any]:
     train_env: list[Any] = []
 
     def eval_train(it: int, agent: Agent) -> None:
-        if not train_env:
-            train_env.append(train_task.make(num_envs, split="train", seed=eval_seed))
-        res = evaluate(agent, train_env[0], int(h["eval_train_trials"]), eval_seed + SPLIT_SEED_OFFSET["train"])
+        # the learning-curve evaluation must not change training: global RNGs are put back
+        with _rng_preserved():
+            if not train_env:
+                train_env.append(train_task.make(num_envs, split="train", seed=eval_seed))
+            res = evaluate(agent, train_env[0], int(h["eval_train_trials"]), eval_seed + SPLIT_SEED_OFFSET["train"])
         logger.scalars(it, {f"eval_train/{k}": res[k] for k in ("success_at_end", "success_once", "return")})
         progress.success = res["success_at_end"]
         state["evaluated"].add(it)

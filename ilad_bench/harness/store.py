@@ -3,7 +3,7 @@
 Checkpoints are `checkpoints/ckpt_<iteration>.pt`, each written atomically, where `iteration`
 is the number of finished iterations: a method reports iteration k (counting from 0) with
 `ctx.report(k, ...)` and then may save checkpoint k + 1, from which a resumed run continues with
-iteration k + 1. `latest()` returns `latest()` returns
+iteration k + 1. `latest()` returns
 the newest one that loads, skipping (with a warning) a damaged newest file. Besides the method's
 state, every checkpoint carries the harness's part (`HARNESS_KEY`): the RNG states of torch,
 numpy and `ctx.rng`, and the training wall time so far, so a resumed job continues the same

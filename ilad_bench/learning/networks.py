@@ -33,26 +33,30 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: type[nn.Mo
 class PointNetEncoder(nn.Module):
     """PointNet (Qi et al. 2017) without the transform nets: shared per-point MLP, max-pool.
 
-    Input (B, N, 3) points, output (B, widths[-1]) embedding.
+    Input (B, N, 3) points, output (B, widths[-1]) embedding. The per-point layers are linear maps
+    on the last axis (the same maths as 1-D convolutions with kernel 1, faster on the CPU), each
+    followed by batch norm over all points of the batch and ReLU (authors' code).
     """
 
     def __init__(self, widths: Sequence[int] = (1024, 512, 32), batch_norm: bool = True) -> None:
         super().__init__()
-        layers: list[nn.Module] = []
-        d = 3
-        for w in widths:
-            layers.append(nn.Conv1d(d, w, kernel_size=1))
-            if batch_norm:
-                layers.append(nn.BatchNorm1d(w))
-            layers.append(nn.ReLU())
-            d = w
-        self.net = nn.Sequential(*layers)
-        self.out_dim = int(widths[-1])
+        if not widths:
+            raise ValueError("PointNet needs at least one per-point layer width")
+        dims = [3, *[int(w) for w in widths]]
+        self.linears = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.norms = nn.ModuleList(nn.BatchNorm1d(b) for b in dims[1:]) if batch_norm else None
+        self.out_dim = dims[-1]
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         """Embed a batch of point clouds (B, N, 3) -> (B, out_dim)."""
-        x = self.net(points.transpose(1, 2))  # (B, C, N)
-        return x.max(dim=2).values
+        B, N, _ = points.shape
+        x = points.reshape(B * N, 3)
+        for i, lin in enumerate(self.linears):
+            x = lin(x)
+            if self.norms is not None:
+                x = self.norms[i](x)
+            x = torch.relu(x)
+        return x.reshape(B, N, -1).max(dim=1).values
 
 
 class GaussianPolicy(nn.Module):

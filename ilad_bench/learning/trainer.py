@@ -190,8 +190,11 @@ def part_config(part: type, cfg: Any) -> dict[str, Any]:
     return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(part)}
 
 
-def _chunked(fn: Callable[[dict[str, torch.Tensor]], torch.Tensor], obs: dict[str, torch.Tensor], chunk: int = 8192) -> torch.Tensor:
-    n = next(iter(obs.values())).shape[0]
+def _chunked(fn: Callable[[dict[str, torch.Tensor]], torch.Tensor], obs: dict[str, torch.Tensor]) -> torch.Tensor:
+    """fn over `obs` in chunks of about 2^17 points (PointNet activations stay bounded)."""
+    n = obs["state"].shape[0]
+    pc = obs.get("object_pointcloud")
+    chunk = max(1, 2**17 // pc.shape[1]) if pc is not None else 65536
     return torch.cat([fn({k: v[i : i + chunk] for k, v in obs.items()}) for i in range(0, max(n, 1), chunk)], 0)
 
 
@@ -283,9 +286,9 @@ class Trainer:
     def run(self) -> None:
         """Train to `cfg.iterations`, resuming from the latest checkpoint when there is one."""
         cfg, spec, ctx = self.cfg, self.spec, self.ctx
-        env = ctx.task.make(cfg.num_envs, split="train", seed=ctx.seed)
+        env = self._fresh_env()
         try:
-            obs, _ = env.reset(seed=derive_seeds(ctx.seed, 2, n=int(env.num_envs)))
+            obs = self._probe_obs
             self._build(int(torch.as_tensor(obs["state"]).shape[-1]), int(env.single_action_dim), int(env.max_episode_steps))
             self.demos: DemoBatch | None = None
             if spec.needs_demos:
@@ -307,8 +310,19 @@ class Trainer:
                 ctx.report(k, metrics, agent)
                 if (k + 1) % cfg.checkpoint_every == 0 or k + 1 == cfg.iterations:
                     ctx.checkpoints.save(k + 1, self.state(k + 1))
+                    if k + 1 < cfg.iterations:
+                        # A physics scene is not history-independent across resets (PhysX contact
+                        # caches): restart the env at each checkpoint, as a resumed run does.
+                        env.close()
+                        env = self._fresh_env()
         finally:
             env.close()
+
+    def _fresh_env(self):
+        """A new train-split VecEnv, reset once with seeds derived from the job's seed."""
+        env = self.ctx.task.make(self.cfg.num_envs, split="train", seed=self.ctx.seed)
+        self._probe_obs, _ = env.reset(seed=derive_seeds(self.ctx.seed, 2, n=int(env.num_envs)))
+        return env
 
     def _features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         with torch.no_grad():

@@ -58,7 +58,7 @@ def train(cfg: ReinforceConfig, ctx: MethodContext) -> None:
             opt.zero_grad()
             loss.backward()
             opt.step()
-            ctx.report(k, {"return_mean": float((batch.rewards * batch.valid).sum(1).mean()), "loss": float(loss)}, agent)
+            ctx.report(k, {"return_mean": float((batch.rewards * batch.valid).sum(1).mean()), "loss": float(loss.detach())}, agent)
             ctx.checkpoints.save(
                 k + 1,
                 {

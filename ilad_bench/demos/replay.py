@@ -1,0 +1,22 @@
+"""`python -m ilad_bench.demos.replay --traj-path FILE.h5 [...]`: ManiSkill's
+`replay_trajectory` (same arguments) with the suite's relocate tasks registered, since a plain
+`python -m mani_skill.trajectory.replay_trajectory` does not import them."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import sys
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Register the tasks, then run ManiSkill's trajectory replay with `argv`."""
+    import ilad_bench.tasks  # noqa: F401  (registers ILADRelocate*-v1)
+    from mani_skill.trajectory import replay_trajectory
+
+    replay_trajectory.main(replay_trajectory.parse_args(argv))
+    return 0
+
+
+if __name__ == "__main__":
+    mp.set_start_method("spawn", force=True)
+    sys.exit(main(sys.argv[1:]))

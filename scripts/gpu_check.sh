@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# GPU check of the relocate tasks (issue 3), for a machine with a CUDA GPU; a few minutes.
+#
+#   scripts/gpu_check.sh                 # physx_cuda envs with 256, 1024 and 4096 parallel scenes
+#   scripts/gpu_check.sh --dry-run       # same code path on physx_cpu, one env (no GPU needed)
+#   scripts/gpu_check.sh --num-envs 512  # other sizes; any option of `python -m ilad_bench.tasks.gpu_check --help`
+#
+# For each size: builds the env with a different object per parallel scene (8 bottles), checks
+# the scenes hold distinct objects, steps random actions, checks the state stays finite, and
+# prints steps/s (env steps x num_envs per wall second) and peak GPU memory. Exits non-zero on
+# any failure. Uses ./.venv when present, else the python on PATH.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+py=python3
+if [ -x "$root/.venv/bin/python" ]; then py="$root/.venv/bin/python"; fi
+export MS_SKIP_ASSET_DOWNLOAD_PROMPT=1
+export PYTHONUNBUFFERED=1
+if [ "${1:-}" != "--dry-run" ]; then
+  if command -v nvidia-smi >/dev/null 2>&1; then
+    nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader || true
+  else
+    echo "gpu_check: nvidia-smi not found; is this a GPU machine? (use --dry-run on CPU)" >&2
+  fi
+fi
+exec "$py" -m ilad_bench.tasks.gpu_check "$@"

@@ -1,0 +1,232 @@
+"""Demonstrations: CEM-MPC in the real task (smoke profile), replay, dataset API, bad input,
+ablation flags, resume."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from ilad_bench.errors import IladBenchError
+
+CATEGORY = "bottle"
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """A 2-demo smoke dataset, made through an interruption: the first run may try one attempt
+    only (and fails for lack of demos), the second resumes."""
+    from ilad_bench.demos.generate import DemoSpec, dataset_dir, generate, read_attempts
+
+    out = tmp_path_factory.mktemp("demos")
+    spec = DemoSpec(CATEGORY, 2, profile="smoke")
+    with pytest.raises(IladBenchError, match="only"):
+        generate(spec, out=out, progress=False, max_attempts=1)
+    folder = dataset_dir(spec, out)
+    first = read_attempts(folder / "attempts.jsonl")
+    parts_before = {p.name: p.stat().st_mtime_ns for p in (folder / "parts").glob("*.h5")}
+    path = generate(spec, out=out, progress=False)
+    return {"spec": spec, "path": path, "folder": folder, "first": first, "parts_before": parts_before}
+
+
+def test_cem_reaches_delta_in_smoke_profile(smoke):
+    from ilad_bench.demos import load_dataset
+
+    ds = load_dataset(smoke["path"])
+    assert len(ds) == 2
+    for ep in ds.episodes:
+        assert ep["reached"] and ep["final_cost"] < 0.06
+        assert ep["object_displacement"] < 0.05
+        assert len(ep["target_qpos"]) == 22 and np.isfinite(ep["target_qpos"]).all()
+    assert ds.meta["name"] == "bottle-train-cem-2"
+    assert smoke["path"].name == "bottle-train-cem-2.h5"
+
+
+def test_resume_keeps_finished_attempts(smoke):
+    from ilad_bench.demos.generate import read_attempts
+
+    assert len(smoke["first"]) == 1  # the interrupted run did exactly one attempt
+    log = read_attempts(smoke["folder"] / "attempts.jsonl")
+    idx = [r["attempt"] for r in log]
+    assert len(idx) == len(set(idx)) and idx[0] == 0  # nothing redone
+    for name, mtime in smoke["parts_before"].items():
+        assert (smoke["folder"] / "parts" / name).stat().st_mtime_ns == mtime  # kept, not rewritten
+    assert all(r["status"] in ("ok", "failed") for r in log)
+
+
+def test_recorded_demo_replays_to_same_final_state(smoke):
+    from ilad_bench.demos import load_dataset
+    from ilad_bench.demos.sim import make_task_env
+
+    ds = load_dataset(smoke["path"])
+    kw = ds.info["env_info"]["env_kwargs"]
+    env = make_task_env(CATEGORY, kw["object_ids"], kw["split"])
+    with h5py.File(smoke["path"], "r") as f:
+        ep = ds.episodes[0]
+        g = f[f"traj_{ep['episode_id']}"]
+        obs, _ = env.reset(seed=ep["reset_kwargs"]["seed"])
+        np.testing.assert_array_equal(obs["state"][0].numpy(), g["obs/state"][0])
+        for a in g["actions"][:]:
+            obs, *_ = env.step(torch.as_tensor(a)[None])
+        final = env.unwrapped.get_state_dict()
+        hand = "floating_allegro_hand_right"
+        np.testing.assert_allclose(final["articulations"][hand].numpy()[0], g[f"env_states/articulations/{hand}"][-1], atol=1e-6)
+        key = f"object-{ep['object_id']}"
+        np.testing.assert_allclose(final["actors"][key].numpy()[0], g[f"env_states/actors/{key}"][-1], atol=1e-6)
+        np.testing.assert_allclose(obs["state"][0].numpy(), g["obs/state"][-1], atol=1e-6)
+    env.close()
+
+
+def test_dataset_api_and_observation_keys(smoke):
+    from ilad_bench.demos import load_dataset
+
+    ds = load_dataset(smoke["path"].parent)  # the folder works too
+    trajs = ds.trajectories()
+    assert len(trajs) == len(ds) == 2
+    for t in trajs:
+        assert set(t["obs"]) == {"state", "object_pointcloud"}
+        n = len(t["actions"])
+        assert t["obs"]["state"].shape[0] == n and t["obs"]["object_pointcloud"].shape[1:] == (512, 3)
+        assert t["actions"].shape == (n, 22) and np.abs(t["actions"]).max() <= 1.0
+        assert t["object_id"].startswith("bottle-")
+
+
+def test_bad_dataset_inputs(smoke, tmp_path):
+    import shutil
+
+    from ilad_bench.demos import load_dataset
+
+    with pytest.raises(IladBenchError, match="does not exist"):
+        load_dataset(tmp_path / "nope.h5")
+    with pytest.raises(IladBenchError, match="made for task"):
+        load_dataset(smoke["path"], env_id="ILADRelocateMug-v1")
+    bad = tmp_path / "x.h5"
+    shutil.copy(smoke["path"], bad)
+    bad.with_suffix(".json").write_text("{not json")
+    with pytest.raises(IladBenchError, match="corrupt"):
+        load_dataset(bad)
+    shutil.copy(smoke["path"].with_suffix(".json"), bad.with_suffix(".json"))
+    with open(bad, "r+b") as f:
+        f.seek(-16, os.SEEK_END)
+        f.write(b"\xff" * 16)
+    with pytest.raises(IladBenchError, match="SHA-256"):
+        load_dataset(bad)
+
+
+def test_demos_info_cli(smoke, capsys):
+    from ilad_bench.commands.demos import main
+
+    assert main(["info", str(smoke["path"]), "--json"]) == 0
+    stats = json.loads(capsys.readouterr().out)
+    assert stats["demos"] == 2 and stats["env_id"] == "ILADRelocateBottle-v1"
+    assert 0 < stats["reach_rate"] <= 1
+
+
+def test_ablation_flags_change_what_is_planned(smoke):
+    """Same reset seed: without the grasp pose the planner aims at the object centre with the
+    palm, and delta 0.1 stops no later than delta 0.06."""
+    from ilad_bench.demos import load_dataset
+    from ilad_bench.demos.generate import DemoSpec, DemoWorker
+
+    ds = load_dataset(smoke["path"])
+    ep = ds.episodes[0]
+    names = {DemoSpec(CATEGORY, 2, profile="smoke", grasp_pose=False).name, DemoSpec(CATEGORY, 2, profile="smoke", delta=0.1).name,
+             DemoSpec(CATEGORY, 2, profile="smoke", planner="rrt").name, smoke["spec"].name}
+    assert len(names) == 4
+    w = DemoWorker(DemoSpec(CATEGORY, 2, profile="smoke", delta=0.1))
+    try:
+        parts = smoke["folder"] / "ablation"
+        loose = w.attempt(ep["attempt"], parts)
+        assert loose["status"] == "ok" and loose["cost"] < 0.1
+        assert loose["steps"] <= ep["elapsed_steps"]
+        w.spec = DemoSpec(CATEGORY, 2, profile="smoke", grasp_pose=False)
+        palm = w.attempt(ep["attempt"], parts)
+    finally:
+        w.close()
+    assert palm["grasp_index"] == -1  # no target grasp
+    with h5py.File(smoke["path"], "r") as f:
+        first = f[f"traj_{ep['episode_id']}"]["actions"][0]
+    if palm["status"] == "ok":
+        with h5py.File(parts / f"attempt-{ep['attempt']:05d}.h5", "r") as f:
+            assert not np.allclose(f["traj_0/actions"][0], first)
+            assert np.isnan(f["traj_0/target_qpos"][:]).all()
+
+
+def test_unreachable_grasps_are_flagged():
+    from ilad_bench.demos.generate import DemoSpec, DemoWorker
+    from ilad_bench.demos.hand_model import hand_model
+    from ilad_bench.demos.sim import place_grasps
+
+    w = DemoWorker(DemoSpec(CATEGORY, 1, profile="smoke"))
+    try:
+        w.env.reset(seed=0)
+        hand = hand_model()
+        pos = np.array([[0.0, 0.0, 0.1], [0.0, 0.0, -0.3]], dtype=np.float32)  # above vs under the table
+        rot = np.repeat(np.eye(3, dtype=np.float32)[None], 2, 0)
+        up = np.array([[0.0, 0.0, 1.0]], dtype=np.float32)
+        # express "0.3 m above the object's origin" in the object frame of this episode
+        from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
+
+        r = quaternion_to_matrix(w.env.unwrapped.obj.pose.raw_pose[0, 3:7]).numpy()
+        pos = np.stack([r.T @ (up[0] * 0.3), r.T @ (up[0] * -0.3)]).astype(np.float32)
+        _, _, ok = place_grasps(hand, w.env, pos, rot, np.zeros((2, 16), np.float32))
+        assert ok.tolist() == [True, False]
+    finally:
+        w.close()
+
+
+def test_rrt_finds_path_around_obstacle():
+    from ilad_bench.demos.rrt import RRTConfig, rrt_plan, track_action
+
+    def blocked(x):  # a wall at x0 in [0.4, 0.6] for x1 < 0.8
+        return 0.4 < x[0] < 0.6 and x[1] < 0.8
+
+    path = rrt_plan(np.zeros(2), np.array([1.0, 0.0]), blocked, RRTConfig(step=0.05, sample_margin=1.0), np.random.default_rng(0))
+    assert np.allclose(path[0], 0) and np.allclose(path[-1], [1.0, 0.0])
+    assert not any(blocked(p) for p in path)
+    assert max(np.linalg.norm(a - b) for a, b in zip(path[:-2], path[1:-1])) <= 0.05 + 1e-9
+    a, k = track_action(np.zeros(2), path, 0, np.array([0.1, 0.1]))
+    assert np.abs(a).max() <= 1.0 and k >= 1
+
+
+def test_spec_validation():
+    from ilad_bench.demos.generate import DemoSpec
+
+    with pytest.raises(IladBenchError, match="planner"):
+        DemoSpec(CATEGORY, 2, planner="astar")
+    with pytest.raises(IladBenchError, match="no-grasp-pose"):
+        DemoSpec(CATEGORY, 2, planner="rrt", grasp_pose=False)
+    with pytest.raises(IladBenchError, match="profile"):
+        DemoSpec(CATEGORY, 2, profile="huge")
+
+
+def test_grasps_preview_cli(tmp_path):
+    from ilad_bench.assets import object_ids
+    from ilad_bench.commands.grasps import main
+
+    oid = object_ids(CATEGORY, "train")[0]
+    out = tmp_path / "g.png"
+    assert main(["preview", "--object", oid, "--per-object", "32", "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+    with pytest.raises(IladBenchError, match="category"):
+        main(["preview", "--object", "teapot-001", "--out", str(out)])
+
+
+@pytest.mark.render
+def test_demos_render_cli(smoke, tmp_path):
+    from conftest import vulkan_available
+
+    if not vulkan_available():
+        pytest.skip("no Vulkan render device (see `ilad-bench doctor`)")
+    import imageio.v2 as imageio
+
+    from ilad_bench.commands.demos import main
+
+    out = tmp_path / "d.mp4"
+    assert main(["render", str(smoke["path"]), "--out", str(out), "--max-demos", "1"]) == 0
+    frames = list(imageio.get_reader(str(out)))
+    assert len(frames) >= 2 and frames[0].ndim == 3

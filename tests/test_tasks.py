@@ -1,0 +1,265 @@
+"""The relocate tasks (issue 3): registration, observations, reward, physics sanity, errors,
+state save/restore, vectorized envs, CLI. Objects: can-001 and bottle-004 (fast to build)."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import ilad_bench.tasks  # noqa: F401
+from ilad_bench.errors import IladBenchError
+from ilad_bench.tasks import RelocateTaskFactory, make_vec_env, register_tasks
+from ilad_bench.tasks.relocate import (CATEGORY_ENV_IDS, GENERIC_ENV_ID, GOAL_HIGH, GOAL_LOW, MAX_DENSE_REWARD,
+                                       STATE_DIM, state_slices)
+from ilad_bench.tasks.scripted import ScriptedGrasp
+
+CAN, BOTTLE = "can-001", "bottle-004"
+
+
+def _make(category: str = "can", oid: str = CAN, **kw):
+    kw.setdefault("obs_mode", "state")
+    if kw["obs_mode"] != "pointcloud":
+        kw.setdefault("render_backend", "none")
+    return gym.make(CATEGORY_ENV_IDS[category], object_ids=[oid], **kw)
+
+
+@pytest.fixture(scope="module")
+def can_env():
+    env = _make()
+    yield env
+    env.close()
+
+
+def test_registration_is_explicit_and_idempotent() -> None:
+    register_tasks()
+    register_tasks()
+    from mani_skill.utils.registration import REGISTERED_ENVS
+
+    for env_id in (GENERIC_ENV_ID, *CATEGORY_ENV_IDS.values()):
+        assert env_id in REGISTERED_ENVS and env_id in gym.registry
+
+
+def test_state_observation_layout(can_env) -> None:
+    obs, info = can_env.reset(seed=0)
+    u = can_env.unwrapped
+    assert obs["state"].shape == (1, STATE_DIM) and obs["state"].dtype == torch.float32
+    assert obs["object_pointcloud"].shape == (1, 512, 3)
+    sl = state_slices()
+    s = obs["state"][0]
+    obj, palm, goal = s[sl["object_pose"]][:3], s[sl["palm_pose"]][:3], s[sl["goal_pos"]]
+    assert torch.allclose(obj, u.object_position()[0], atol=1e-5)
+    assert torch.allclose(s[sl["palm_to_object"]], obj - palm, atol=1e-5)
+    assert torch.allclose(s[sl["object_to_goal"]], goal - obj, atol=1e-5)
+    assert all(lo <= g <= hi for lo, g, hi in zip(GOAL_LOW, goal.tolist(), GOAL_HIGH))
+    # the surface samples surround the centre of mass, within the object's size
+    pc = obs["object_pointcloud"][0]
+    size = float(np.linalg.norm(u.assets[0].extents))
+    assert (torch.linalg.norm(pc - obj, dim=1) < size).all()
+    assert torch.linalg.norm(pc.mean(0) - obj) < 0.25 * size
+
+
+def test_seeded_reset_is_reproducible(can_env) -> None:
+    a, _ = can_env.reset(seed=7)
+    b, _ = can_env.reset(seed=8)
+    c, _ = can_env.reset(seed=7)
+    assert torch.equal(a["state"], c["state"]) and torch.equal(a["object_pointcloud"], c["object_pointcloud"])
+    assert not torch.equal(a["state"], b["state"])
+
+
+def test_reward_at_reset_is_the_distance_term(can_env) -> None:
+    can_env.reset(seed=3)
+    obs, reward, terminated, truncated, info = can_env.step(torch.zeros(1, 22))
+    u = can_env.unwrapped
+    assert not bool(info["touching"])
+    expected = -0.1 * torch.linalg.norm(u.agent.palm_pose[0, :3] - u.object_position()[0])
+    # gym.make's default reward mode is ManiSkill's normalized dense reward
+    assert torch.allclose(reward[0] * MAX_DENSE_REWARD, expected, atol=1e-4)
+    assert torch.allclose(u.compute_dense_reward(obs, torch.zeros(1, 22), info)[0], expected, atol=1e-5)
+    assert not bool(terminated) and not bool(info["success"]) and not bool(info["fail"])
+
+
+@pytest.mark.parametrize("category,oid", [("can", CAN), ("bottle", BOTTLE)])
+def test_objects_at_rest_stay_at_rest(category: str, oid: str) -> None:
+    env = _make(category, oid)
+    try:
+        for seed in (0, 1):
+            env.reset(seed=seed)
+            u = env.unwrapped
+            start = u.object_position().clone()
+            for _ in range(100):  # 5 s at 20 Hz, the hand holding still above
+                env.step(torch.zeros(1, 22))
+            assert float(torch.linalg.norm(u.object_position() - start)) < 2e-3
+    finally:
+        env.close()
+
+
+def _place_lying(env, yaw: float) -> None:
+    """Put the object in its lowest resting pose, long axis along x rotated by `yaw`, at the origin."""
+    from mani_skill.utils.geometry.rotation_conversions import quaternion_multiply
+    from mani_skill.utils.structs.pose import Pose
+
+    from ilad_bench.tasks.pointcloud import quat_rotate
+
+    u = env.unwrapped
+    rest = u._rest_all[u.asset_idx[0]]
+    row = rest[torch.argmin(rest[:, 7])]
+    q_yaw = torch.tensor([[math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]])
+    u.obj.set_pose(Pose.create_from_pq(quat_rotate(q_yaw, row[None, :3]), quaternion_multiply(q_yaw, row[None, 3:7])))
+    u.rest_com_height[:] = row[7]
+
+
+@pytest.mark.parametrize("category,oid", [("can", CAN), ("bottle", BOTTLE)])
+def test_scripted_grasp_lifts_without_tunnelling(category: str, oid: str) -> None:
+    """The scripted top grasp is a heuristic (it holds or not depending on which end of a long
+    object the thumb faces): over four placements at least two must lift the object 10 cm and
+    keep it in the hand, and none may push the object into the table."""
+    env = _make(category, oid)
+    lifted = 0
+    try:
+        for yaw in (0.0, math.pi / 2, math.pi, 3 * math.pi / 2):
+            env.reset(seed=0)
+            _place_lying(env, yaw=yaw)
+            u = env.unwrapped
+            z0 = float(u.object_position()[0, 2])
+            grasp = ScriptedGrasp(env)
+            lowest = z0
+            for _ in range(grasp.total_steps + 10):
+                env.step(grasp.act())
+                lowest = min(lowest, float(u.object_position()[0, 2]))
+            obj, palm = u.object_position()[0], u.agent.palm_pose[0, :3]
+            assert lowest > z0 - 5e-3, "the object sank into the table"
+            lifted += int(float(obj[2]) - z0 > 0.1 and float(torch.linalg.norm(obj - palm)) < 0.12)
+    finally:
+        env.close()
+    assert lifted >= 2, f"the object was lifted in only {lifted} of 4 placements"
+
+
+def test_blow_up_fails_the_episode_and_the_env_goes_on(can_env) -> None:
+    can_env.reset(seed=0)
+    u = can_env.unwrapped
+    u.obj.set_linear_velocity(torch.tensor([[0.0, 0.0, 1e5]]))
+    obs, reward, terminated, truncated, info = can_env.step(torch.zeros(1, 22))
+    assert bool(info["fail"]) and bool(terminated)
+    assert torch.isfinite(obs["state"]).all() and torch.isfinite(reward).all()
+    obs, info = can_env.reset(seed=1)
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = can_env.step(torch.zeros(1, 22))
+    assert not bool(info["fail"]) and torch.isfinite(obs["state"]).all()
+
+
+def test_bad_inputs_are_clear_errors() -> None:
+    with pytest.raises(IladBenchError, match="category"):
+        gym.make(GENERIC_ENV_ID, category="spoon", render_backend="none")
+    with pytest.raises(IladBenchError, match="can-999"):
+        _make("can", "can-999")
+    with pytest.raises(IladBenchError, match="obs mode"):
+        _make(obs_mode="rgbd")
+    with pytest.raises(IladBenchError, match="obs mode"):
+        make_vec_env("can", 1, object_ids=[CAN], obs_mode="rgb")
+    with pytest.raises(IladBenchError, match="backend"):
+        make_vec_env("can", 1, object_ids=[CAN], backend="mujoco")
+
+
+def test_train_and_test_splits_are_disjoint() -> None:
+    from ilad_bench.assets import CATEGORIES, object_ids
+
+    for category in CATEGORIES:
+        train, test = set(object_ids(category, "train")), set(object_ids(category, "test"))
+        assert train and test and not (train & test)
+
+
+def test_resting_poses_are_cached_and_at_rest() -> None:
+    from ilad_bench.assets import load_objects
+    from ilad_bench.tasks.resting import resting_poses
+
+    asset = load_objects("can", "train", [CAN])[0]
+    poses = resting_poses(asset)
+    assert poses.shape[0] >= 20 and poses.shape[1] == 8
+    assert np.allclose(np.linalg.norm(poses[:, 3:7], axis=1), 1.0, atol=1e-5)
+    radius = float(min(asset.extents[:2])) / 2
+    assert (poses[:, 7] > radius - 3e-3).all()  # the centre of mass rests at least a radius up
+    assert np.array_equal(resting_poses(asset), poses)
+
+
+def test_vec_env_state_save_restore_and_keypoints() -> None:
+    env = RelocateTaskFactory("can", object_ids=[CAN]).make(1, seed=0)
+    try:
+        from ilad_bench.api import VecEnv
+
+        assert isinstance(env, VecEnv) and env.single_action_dim == 22 and env.max_episode_steps == 100
+        env.reset(seed=0)
+        snap = env.get_state()
+        action = torch.full((1, 22), 0.5)
+        first = [env.step(action)[0]["state"] for _ in range(3)]
+        env.set_state(snap)
+        again = [env.step(action)[0]["state"] for _ in range(3)]
+        for a, b in zip(first, again):
+            assert torch.allclose(a, b, atol=1e-5)
+        assert env.keypoints().shape == (1, 17, 3)
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_async_cpu_vec_env_batches_workers() -> None:
+    env = make_vec_env("can", 2, object_ids=[CAN, "can-003"], seed=0)
+    try:
+        obs, _ = env.reset(seed=0)
+        assert obs["state"].shape == (2, STATE_DIM) and obs["object_pointcloud"].shape == (2, 512, 3)
+        assert not torch.equal(obs["state"][0], obs["state"][1])
+        snap = env.get_state()
+        o1, r1, te, tr, info = env.step(torch.zeros(2, 22))
+        assert r1.shape == (2,) and te.shape == (2,) and info["success"].shape == (2,)
+        env.set_state(snap)
+        o2, *_ = env.step(torch.zeros(2, 22))
+        assert torch.allclose(o1["state"], o2["state"], atol=1e-5)
+    finally:
+        env.close()
+
+
+def test_camera_cloud_helper_segments_crops_and_resamples() -> None:
+    from ilad_bench.tasks.pointcloud import CameraCloudConfig, object_points_from_camera
+
+    xyz = torch.tensor([[[0.0, 0.0, 0.1], [0.1, 0.0, 0.1], [2.0, 0.0, 0.1], [0.0, 0.1, 0.1]]]).repeat(2, 1, 1)
+    xyzw = torch.cat([xyz, torch.ones(2, 4, 1)], dim=-1)
+    seg = torch.tensor([[5, 5, 5, 3], [3, 3, 3, 3]])
+    pts, visible = object_points_from_camera(xyzw, seg, torch.tensor([5, 5]), CameraCloudConfig(num_points=16))
+    assert pts.shape == (2, 16, 3) and visible.tolist() == [True, False]
+    assert (pts[0, :, 0] <= 0.1 + 1e-6).all() and (pts[0, :, 1] == 0).all()  # cropped, segmented
+    assert (pts[1] == 0).all()
+
+
+def test_pointcloud_obs_sees_the_object() -> None:
+    from conftest import vulkan_available
+
+    if not vulkan_available():
+        pytest.skip("no Vulkan render device: camera point clouds cannot be rendered")
+    env = _make(obs_mode="pointcloud", camera_resolution=64)
+    try:
+        obs, _ = env.reset(seed=0)
+        u = env.unwrapped
+        pc = obs["object_pointcloud"][0]
+        assert pc.shape == (512, 3) and obs["state"].shape == (1, STATE_DIM)
+        size = float(np.linalg.norm(u.assets[0].extents))
+        assert (torch.linalg.norm(pc - u.object_position()[0], dim=1) < size).all()
+    finally:
+        env.close()
+
+
+def test_tasks_list_cli(capsys) -> None:
+    from ilad_bench.commands.tasks import main
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for env_id in CATEGORY_ENV_IDS.values():
+        assert env_id in out
+
+
+def test_gpu_check_dry_run_runs_on_cpu() -> None:
+    from ilad_bench.tasks.gpu_check import main
+
+    assert main(["--dry-run", "--category", "can", "--num-objects", "1", "--steps", "3"]) == 0
