@@ -2,7 +2,8 @@
 
 A profile is data. Sections `[task]`, `[demos]` and `[harness]` are read by the harness,
 `[method.<name>]` by the method's config dataclass (see `method_config`). Any field can be
-overridden from the command line with `--set section.key=value` (`--set method.ilad.T=20`);
+overridden from the command line with `--set section.key=value`
+(`--set method.ilad.joint_learning_interval=20`);
 overrides are parsed as TOML values and must keep the type of the field they replace.
 """
 
@@ -32,7 +33,7 @@ def load_profile(name: str, overrides: Sequence[str] = ()) -> dict[str, Any]:
 
     Raises IladBenchError for an unknown profile, an unknown section or key (listing the valid
     ones) or a value of the wrong type. The result has every harness section and a `method`
-    table (possibly empty); `profile` holds the profile's name.
+    table (possibly empty); `profile` holds the profile's name and `overrides` the overrides.
     """
     path = Path(name)
     if path.suffix != ".toml":
@@ -51,7 +52,14 @@ def load_profile(name: str, overrides: Sequence[str] = ()) -> dict[str, Any]:
     prof["profile"] = path.stem
     for item in overrides:
         apply_override(prof, item)
+    prof["overrides"] = [o.strip() for o in overrides]
     return prof
+
+
+def profile_label(name: str, overrides: Sequence[str] = ()) -> str:
+    """How results name their settings: the profile, plus the overrides when there are any
+    (`quick + demos.num=20 method.rl.iterations=25`), so changed settings are never hidden."""
+    return name if not overrides else f"{name} + {' '.join(overrides)}"
 
 
 def parse_value(text: str) -> Any:

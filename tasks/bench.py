@@ -31,6 +31,7 @@ SWEEP: dict[str, dict[str, Any]] = {
     "ours": dict(),
     "4 it": dict(solver_position_iterations=4),
     "sim 60 Hz (3 substeps)": dict(sim_freq=60),
+    "sim 60 Hz, 6 it": dict(sim_freq=60, solver_position_iterations=6),
 }
 
 
@@ -60,40 +61,50 @@ def _load() -> str:
         return "load average unknown"
 
 
-def time_task(category: str, object_id: str, episodes: int, obs_mode: str = "state", physics: dict | None = None,
-              max_steps: int | None = None) -> dict[str, float]:
-    """Control steps/s, simulated s per wall s and the fraction of episodes whose object ended
-    lifted (> 5 cm), for scripted grasp-and-carry rollouts of one environment."""
-    import gymnasium as gym
-    import torch
+class TaskTimer:
+    """One relocate env (one object) timed episode by episode with the scripted grasp-and-carry."""
 
-    import ilad_bench.tasks  # noqa: F401
-    from ilad_bench.tasks.relocate import CATEGORY_ENV_IDS
-    from ilad_bench.tasks.scripted import ScriptedGrasp
+    def __init__(self, category: str, object_id: str, obs_mode: str = "state", physics: dict | None = None,
+                 max_steps: int | None = None):
+        import gymnasium as gym
 
-    kw: dict[str, Any] = dict(object_ids=[object_id], obs_mode=obs_mode, physics=physics or {})
-    if obs_mode != "pointcloud":
-        kw["render_backend"] = "none"
-    env = gym.make(CATEGORY_ENV_IDS[category], **kw)
-    u = env.unwrapped
-    steps, wall, lifted = 0, 0.0, 0
-    try:
-        for ep in range(episodes):
-            env.reset(seed=ep)
-            z0 = float(u.object_position()[0, 2])
-            grasp = ScriptedGrasp(env, carry=True)
-            n = int(env.get_wrapper_attr("_max_episode_steps")) if max_steps is None else max_steps
-            t0 = time.perf_counter()
-            for _ in range(n):
-                env.step(grasp.act())
-            wall += time.perf_counter() - t0
-            steps += n
-            lifted += int(float(u.object_position()[0, 2]) - z0 > 0.05)
-        control_dt = 1.0 / u.control_freq
-    finally:
-        env.close()
-    sps = steps / wall
-    return dict(steps_per_s=sps, sim_s_per_s=sps * control_dt, lifted=lifted / episodes, control_hz=1.0 / control_dt)
+        import ilad_bench.tasks  # noqa: F401
+        from ilad_bench.tasks.relocate import CATEGORY_ENV_IDS
+
+        kw: dict[str, Any] = dict(object_ids=[object_id], obs_mode=obs_mode, physics=physics or {})
+        if obs_mode != "pointcloud":
+            kw["render_backend"] = "none"
+        self.env = gym.make(CATEGORY_ENV_IDS[category], **kw)
+        self.u = self.env.unwrapped
+        self.n = int(self.env.get_wrapper_attr("_max_episode_steps")) if max_steps is None else max_steps
+        self.times: list[float] = []
+        self.lifted: list[int] = []
+
+    def episode(self, seed: int) -> None:
+        """Time one episode; record whether the object ended lifted (> 5 cm)."""
+        from ilad_bench.tasks.scripted import ScriptedGrasp
+
+        self.env.reset(seed=seed)
+        z0 = float(self.u.object_position()[0, 2])
+        grasp = ScriptedGrasp(self.env, carry=True)
+        t0 = time.perf_counter()
+        for _ in range(self.n):
+            self.env.step(grasp.act())
+        self.times.append(time.perf_counter() - t0)
+        self.lifted.append(int(float(self.u.object_position()[0, 2]) - z0 > 0.05))
+
+    def result(self) -> dict[str, float]:
+        """Best-episode and median steps/s (the best is the least disturbed by other load)."""
+        import statistics
+
+        best = self.n / min(self.times)
+        med = self.n / statistics.median(self.times)
+        dt = 1.0 / self.u.control_freq
+        return dict(steps_per_s=best, median_steps_per_s=med, sim_s_per_s=best * dt,
+                    lifted=sum(self.lifted) / len(self.lifted), control_hz=1.0 / dt)
+
+    def close(self) -> None:
+        self.env.close()
 
 
 def time_adroit(steps: int) -> dict[str, float]:
@@ -122,6 +133,11 @@ def time_adroit(steps: int) -> dict[str, float]:
     return dict(steps_per_s=steps / wall, sim_s_per_s=steps / wall * dt, control_hz=1.0 / dt)
 
 
+def best_of(rows: list[dict[str, float]]) -> dict[str, float]:
+    """The fastest of several timings of the same thing."""
+    return max(rows, key=lambda r: r["steps_per_s"])
+
+
 def main(argv: list[str]) -> int:
     """Print the env benchmark."""
     cfg = tyro.cli(BenchEnvConfig, args=argv, prog="ilad-bench bench env", description=__doc__)
@@ -130,26 +146,40 @@ def main(argv: list[str]) -> int:
     torch.set_num_threads(1)
     rows: dict[str, dict[str, float]] = {}
     print(f"machine: {_load()} (before)")
-    rows["ours, state obs"] = time_task(cfg.category, cfg.object_id, cfg.episodes)
+    timers = {"ours, state obs": TaskTimer(cfg.category, cfg.object_id)}
     if cfg.sweep:
         for name, phys in SWEEP.items():
-            rows[f"physics: {name}"] = time_task(cfg.category, cfg.object_id, cfg.episodes, physics=phys)
+            timers[f"physics: {name}"] = TaskTimer(cfg.category, cfg.object_id, physics=phys)
+    adroit: list[dict[str, float]] = []
+    # interleaved rounds: every row sees the same machine load; each row reports its best episode
+    for ep in range(cfg.episodes):
+        for timer in timers.values():
+            timer.episode(seed=ep)
+        if not cfg.skip_adroit:
+            adroit.append(time_adroit(max(100, cfg.adroit_steps // cfg.episodes)))
+    for name, timer in timers.items():
+        rows[name] = timer.result()
+        timer.close()
     from ilad_bench.commands.doctor import vulkan_status
 
     if vulkan_status()[0]:
-        rows["ours, pointcloud obs"] = time_task(cfg.category, cfg.object_id, 1, obs_mode="pointcloud",
-                                                 max_steps=cfg.pointcloud_steps)
+        pc = TaskTimer(cfg.category, cfg.object_id, obs_mode="pointcloud", max_steps=cfg.pointcloud_steps)
+        pc.episode(seed=0)
+        rows["ours, pointcloud obs"] = pc.result()
+        pc.close()
     else:
         print("pointcloud row skipped: no Vulkan render device")
-    if not cfg.skip_adroit:
-        rows["MuJoCo AdroitHandRelocate-v1"] = time_adroit(cfg.adroit_steps)
+    if adroit:
+        rows["MuJoCo AdroitHandRelocate-v1"] = best_of(adroit)
     ref = rows.get("MuJoCo AdroitHandRelocate-v1")
     print(f"machine: {_load()} (after)")
-    print(f"{'row':<46}{'Hz':>5}{'steps/s':>10}{'sim s/s':>9}{'vs Adroit':>10}{'lifted':>8}")
+    print("steps/s: best episode (median in brackets); sim s/s from the best; lifted: episodes ending with the object up")
+    print(f"{'row':<46}{'Hz':>5}{'steps/s':>16}{'sim s/s':>9}{'vs Adroit':>10}{'lifted':>8}")
     for name, r in rows.items():
         ratio = f"{r['sim_s_per_s'] / ref['sim_s_per_s']:.2f}x" if ref else "-"
         lifted = f"{r['lifted']:.2f}" if "lifted" in r else "-"
-        print(f"{name:<46}{r['control_hz']:>5.0f}{r['steps_per_s']:>10.0f}{r['sim_s_per_s']:>9.1f}{ratio:>10}{lifted:>8}")
+        med = f"({r['median_steps_per_s']:.0f})" if "median_steps_per_s" in r else ""
+        print(f"{name:<46}{r['control_hz']:>5.0f}{r['steps_per_s']:>8.0f}{med:>8}{r['sim_s_per_s']:>9.1f}{ratio:>10}{lifted:>8}")
     if cfg.json_out:
         from ilad_bench import io
 

@@ -236,7 +236,7 @@ class ILADRelocateEnv(BaseEnv):
                 builder = self.scene.create_actor_builder()
                 add_object_shapes(builder, self.assets[a])
                 builder.set_scene_idxs([i])
-                builder.initial_pose = sapien.Pose(p=[0, 0, 1.0 + 0.5 * i])
+                builder.initial_pose = sapien.Pose(p=[0, 0, 1.0])  # placed by _initialize_episode
                 actors.append(builder.build(name=f"object-{i}"))
                 self.remove_from_state_dict_registry(actors[-1])
             self._object = Actor.merge(actors, name="object")

@@ -204,11 +204,11 @@ def test_spec_validation():
         DemoSpec(CATEGORY, 2, profile="huge")
 
 
-def test_grasps_preview_cli(tmp_path):
-    from ilad_bench.assets import object_ids
+def test_grasps_preview_cli(smoke, tmp_path):
     from ilad_bench.commands.grasps import main
+    from ilad_bench.demos import load_dataset
 
-    oid = object_ids(CATEGORY, "train")[0]
+    oid = load_dataset(smoke["path"]).episodes[0]["object_id"]  # has grasps in the library
     out = tmp_path / "g.png"
     assert main(["preview", "--object", oid, "--per-object", "32", "--out", str(out)]) == 0
     assert out.stat().st_size > 10_000
@@ -230,3 +230,11 @@ def test_demos_render_cli(smoke, tmp_path):
     assert main(["render", str(smoke["path"]), "--out", str(out), "--max-demos", "1"]) == 0
     frames = list(imageio.get_reader(str(out)))
     assert len(frames) >= 2 and frames[0].ndim == 3
+
+
+def test_demos_generate_cli_returns_existing_dataset(smoke, capsys):
+    from ilad_bench.commands.demos import main
+
+    out = smoke["folder"].parent
+    assert main(["generate", "--category", CATEGORY, "--num", "2", "--profile", "smoke", "--out", str(out)]) == 0
+    assert capsys.readouterr().out.strip().endswith("bottle-train-cem-2.h5")

@@ -60,3 +60,57 @@ def test_smoke_sweep_two_methods_two_seeds_then_table(tmp_path: Path, capsys: py
     for row in table[2:]:
         cells = row.strip("| ").split(" | ")
         assert len(cells) == 7 and "(n=2)" in cells[1] and cells[2] == "—"
+    # re-evaluation of a checkpoint reproduces the run's own trials; a video when Vulkan works
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from conftest import vulkan_available
+
+    from ilad_bench.commands import eval as eval_cmd
+
+    rd = tmp_path / "rl" / "bottle" / "seed0"
+    video = ["--video", str(tmp_path / "rl.mp4"), "--video-trials", "1"] if vulkan_available() else []
+    assert eval_cmd.main([str(rd), "--out", str(tmp_path / "re.json"), *video]) == 0
+    assert read_json(tmp_path / "re.json")["per_trial"] == read_json(rd / "eval_test.json")["per_trial"]
+    if video:
+        assert (tmp_path / "rl.mp4").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_real_method_resumes_after_kill_to_the_uninterrupted_result(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from ilad_bench.commands import run as run_cmd
+
+    _need_real_stack(("rl",))
+    repo = Path(__file__).resolve().parent.parent
+    args = ["--method", "rl", "--category", "bottle", "--seeds", "1", "--profile", "smoke", "--no-table",
+            "--set", "method.rl.iterations=6"]
+    assert run_cmd.main([*args, "--out", str(tmp_path / "straight")]) == 0
+    cmd = [sys.executable, "-m", "ilad_bench.cli", "run", *args, "--out", str(tmp_path / "killed")]
+    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    rd = tmp_path / "killed" / "rl" / "bottle" / "seed0"
+    deadline = time.monotonic() + 300
+    while not (rd / "checkpoints" / "ckpt_00000003.pt").exists():
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (rd / "eval_test.json").exists()
+    done = subprocess.run(cmd, cwd=repo, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "resuming from checkpoint of iteration" in done.stderr
+    a = read_json(tmp_path / "straight" / "rl" / "bottle" / "seed0" / "eval_test.json")
+    b = read_json(rd / "eval_test.json")
+    assert a["per_trial"] == b["per_trial"] and a["iteration"] == b["iteration"] == 6
+    import pandas as pd
+
+    ma = pd.read_csv(tmp_path / "straight" / "rl" / "bottle" / "seed0" / "metrics.csv", index_col="iteration")
+    mb = pd.read_csv(rd / "metrics.csv", index_col="iteration")
+    assert ma.index.tolist() == mb.index.tolist() == list(range(6))
+    for col in ("train/return_mean", "train/kl", "eval_train/success_at_end", "eval_train/return"):
+        pd.testing.assert_series_equal(ma[col], mb[col])

@@ -263,3 +263,21 @@ def test_gpu_check_dry_run_runs_on_cpu() -> None:
     from ilad_bench.tasks.gpu_check import main
 
     assert main(["--dry-run", "--category", "can", "--num-objects", "1", "--steps", "3"]) == 0
+
+
+def test_cpu_env_draws_an_object_per_reset_and_parks_the_others() -> None:
+    env = gym.make(CATEGORY_ENV_IDS["can"], object_ids=[CAN, "can-003"], render_backend="none")
+    try:
+        u = env.unwrapped
+        seen = set()
+        for seed in range(8):
+            env.reset(seed=seed)
+            seen.add(int(u.asset_idx[0]))
+            on_table = u.object_position()[0]
+            assert float(on_table[:2].abs().max()) <= 0.1 + 1e-3
+            for actor in u._pool:
+                if actor is not u.obj:
+                    assert float(actor.pose.p[0, 0]) > 10.0  # parked far from the table
+        assert seen == {0, 1}
+    finally:
+        env.close()

@@ -41,7 +41,7 @@ PIPELINE_VERSION = 1
 SOURCES = ("procedural", "import", "shapenet")
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class ObjectAsset:
     """A built object: files and physical properties, all in the object frame (metres, upright,
     base at z = 0, centred in x-y)."""

@@ -45,7 +45,12 @@ class _RecordingEnv:
     def _frame(self) -> None:
         import numpy as np
 
-        img = self.env.render()
+        render = getattr(self.env, "render", None)
+        if render is None and getattr(self.env, "unwrapped", None) is not None:
+            render = self.env.unwrapped.render
+        if render is None:
+            raise IladBenchError(f"{type(self.env).__name__} cannot render (no render() and no in-process env)")
+        img = render()
         if hasattr(img, "detach"):
             img = img.detach().cpu().numpy()
         img = np.asarray(img)
@@ -122,7 +127,7 @@ def _video(cfg: EvalConfig, prof: dict, mcfg: Any, job: Any, agent: Any, seed_ba
                              "see `ilad-bench doctor` for the fix, or leave out --video")
     import imageio.v2 as imageio
 
-    tasks = make_tasks(prof, mcfg, job.category, env_kwargs={"render_mode": "rgb_array"})
+    tasks = make_tasks(prof, mcfg, job.category, env_kwargs={"render_mode": "rgb_array", "render_backend": "cpu"})
     env = _RecordingEnv(tasks[cfg.split].make(1, split=cfg.split, seed=int(prof["harness"]["eval_seed"])))
     try:
         evaluate(agent, env, cfg.video_trials, seed_base)

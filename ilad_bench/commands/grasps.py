@@ -55,7 +55,8 @@ class TrainCvae:
 
 @dataclasses.dataclass
 class Preview:
-    """Draw up to four valid grasps of one object (lowest energy first) on its surface points."""
+    """Draw up to four valid grasps of one object (lowest energy first) on its surface points:
+    grasps already in its library (any resting pose) or, if none, freshly synthesized ones."""
 
     object: str
     """Object id, e.g. bottle-000."""
@@ -107,22 +108,28 @@ def run_synthesize(cfg: Synthesize) -> int:
 
 
 def training_data(category: str, per_object: int, limit: int | None, num_points: int):
-    """The GraspCVAE's training set: valid grasps and centred points of the train objects."""
+    """The GraspCVAE's training set: all valid grasps in the library of each train object
+    (synthesizing `per_object` candidates where an object has none yet) and its centred points.
+    The data hash covers the grasp files used."""
     import torch
 
     from ilad_bench.assets import load_objects
     from ilad_bench.demos.cvae import GraspData, grasps_to_vectors, object_points
-    from ilad_bench.demos.library import object_grasps
+    from ilad_bench.demos.library import cached_grasps, library_files, object_grasps
     from ilad_bench.demos.synthesis import SynthesisConfig
     from ilad_bench.io import hash_json, sha256_file
 
     pts, vecs, hashes = [], [], []
     for a in load_objects(category, "train")[:limit]:
-        og = object_grasps(a, SynthesisConfig(batch=per_object))
+        g = cached_grasps(a)
+        if g is None:
+            g = object_grasps(a, SynthesisConfig(batch=per_object)).grasps
+        if len(g) == 0:
+            continue
         center, p = object_points(a, num_points)
         pts.append(torch.as_tensor(p))
-        vecs.append(grasps_to_vectors(og.grasps, center))
-        hashes.append(sha256_file(og.path))
+        vecs.append(grasps_to_vectors(g, center))
+        hashes.extend(sha256_file(f) for f in library_files(a))
     return GraspData(pts, vecs, hash_json(hashes))
 
 
@@ -157,10 +164,12 @@ def run_preview(cfg: Preview) -> int:
     asset = load_objects(cat, object_ids=[cfg.object])[0]
     hand = hand_model()
     if cfg.source == "library":
-        from ilad_bench.demos.library import object_grasps
+        from ilad_bench.demos.library import cached_grasps, object_grasps
         from ilad_bench.demos.synthesis import SynthesisConfig
 
-        g = object_grasps(asset, SynthesisConfig(batch=cfg.per_object)).grasps
+        g = cached_grasps(asset)  # any synthesized so far (all resting poses), else synthesize
+        if g is None or len(g) == 0:
+            g = object_grasps(asset, SynthesisConfig(batch=cfg.per_object)).grasps
         if len(g) == 0:
             raise IladBenchError(f"no valid grasp of {cfg.object} in its library; try a larger --per-object")
         g = g.subset(np.argsort(g.energy))

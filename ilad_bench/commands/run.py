@@ -36,7 +36,7 @@ class RunConfig:
     demos: int | None = None
     """Demonstrations per category (100, or 1000 = "large"); same as --set demos.num=N."""
     set: tuple[str, ...] = ()
-    """Overrides section.key=value, e.g. harness.eval_trials=20 or method.ilad.T=20."""
+    """Overrides section.key=value, e.g. harness.eval_trials=20 or method.ilad.joint_learning_interval=20."""
     executor: Literal["local", "ray"] = "local"
     """local: a process pool on this machine; ray: Ray tasks on a cluster (pip install ilad-bench[ray])."""
     workers: int | None = None
@@ -65,8 +65,9 @@ def make_jobs(cfg: RunConfig, command: str = "") -> list:
     for m in cfg.method:
         build_config(resolve_method(m), prof)  # fail fast on unknown methods or fields
     out = cfg.out if cfg.out is not None else paths.runs_dir() / prof["profile"]
+    # seed-major order: the first jobs of a sweep cover every method
     return [Job(method=m, category=c, seed=s, profile=prof, out=str(Path(out).resolve()), command=command)
-            for m in cfg.method for c in cats for s in seeds]
+            for s in seeds for c in cats for m in cfg.method]
 
 
 def main(argv: list[str]) -> int:
@@ -78,6 +79,11 @@ def main(argv: list[str]) -> int:
     jobs = make_jobs(cfg, command)
     print(f"{len(jobs)} job(s): {', '.join(cfg.method)} x {len({j.category for j in jobs})} categories x "
           f"{len({j.seed for j in jobs})} seeds, profile {jobs[0].profile['profile']}, out {jobs[0].out}", file=sys.stderr)
+    if cfg.executor == "local":
+        from ilad_bench.harness.executors import default_workers
+        from ilad_bench.harness.job import prepare_shared
+
+        prepare_shared(jobs, workers=cfg.workers or default_workers())
     results = run_jobs(jobs, cfg.executor, cfg.workers, cfg.ray_address)
     failed = [r for r in results if r.get("status") == "failed"]
     for r in failed:

@@ -72,6 +72,7 @@ def bench_category(cfg: DemoBench, category: str) -> dict:
     files = [f for o in used for f in (paths.cache_dir() / "grasps" / category).glob(f"{o}-r*.npz")]
     cand, valid = _grasp_rate(files)
     secs = sum(r.get("seconds", 0.0) for r in log)
+    cpu = sum(r.get("cpu_seconds", 0.0) for r in log)
     grasp_s = sum(r.get("grasp_seconds", 0.0) for r in log)
     plan_s = sum(r.get("plan_seconds", 0.0) for r in log)
     reasons: dict[str, int] = {}
@@ -95,6 +96,8 @@ def bench_category(cfg: DemoBench, category: str) -> dict:
         "steps_median": float(np.median([r["steps"] for r in ok])) if ok else None,
         "wall_s": round(wall, 1),
         "demos_per_hour": round(len(ok) / wall * 3600, 1) if wall > 0 else 0.0,
+        "cpu_seconds_per_demo": round(cpu / max(1, len(ok)), 1),
+        "demos_per_hour_2_dedicated_cores_est": round(2 * 3600 * len(ok) / cpu, 1) if cpu > 0 else None,
         "time_share": {
             "grasp_synthesis_validation": round(grasp_s / max(secs, 1e-9), 3),
             "candidate_rollouts": round(plan_s / max(secs, 1e-9), 3),

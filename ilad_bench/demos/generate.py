@@ -173,7 +173,17 @@ class DemoWorker:
 
     def attempt(self, index: int, parts_dir: Path) -> dict[str, Any]:
         """Run attempt `index` (its reset seed is derived from it); write its part if it
-        reaches delta. Returns the log record."""
+        reaches delta. Returns the log record (`status` "ok" or "failed" with a `reason`);
+        an error inside the attempt is logged as a failure, not raised."""
+        c0, t0 = time.process_time(), time.perf_counter()
+        try:
+            rec = self._attempt(index, parts_dir)
+        except (IladBenchError, RuntimeError, ValueError) as e:
+            rec = {"attempt": index, "status": "failed", "reason": f"{type(e).__name__}: {e}", "seconds": time.perf_counter() - t0}
+        rec["cpu_seconds"] = time.process_time() - c0
+        return rec
+
+    def _attempt(self, index: int, parts_dir: Path) -> dict[str, Any]:
         from ilad_bench.demos.dataset import stack_states, write_part
         from ilad_bench.demos.sim import place_grasps, rest_index_of
 

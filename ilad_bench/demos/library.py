@@ -119,3 +119,15 @@ def object_grasps(
     np.savez(buf, **cand.to_dict(), valid=valid, displacement=disp)
     atomic_write_bytes(path, buf.getvalue())
     return ObjectGrasps(asset.object_id, cand, valid, disp, path)
+
+
+def library_files(asset) -> list[Path]:
+    """The library files of `asset` (any settings, any resting pose)."""
+    return sorted((paths.cache_dir() / "grasps" / asset.category).glob(f"{asset.object_id}-*.npz"))
+
+
+def cached_grasps(asset) -> Grasps | None:
+    """All valid grasps of `asset` already in the library (any settings, any resting pose), or
+    None when there are none."""
+    sets = [g for g in (_read(f, asset.object_id).grasps for f in library_files(asset)) if len(g)]
+    return Grasps.concat(sets) if sets else None

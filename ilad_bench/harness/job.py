@@ -16,6 +16,7 @@ import importlib
 import math
 import random
 import re
+import sys
 import time
 import traceback
 from pathlib import Path
@@ -248,7 +249,32 @@ def job_from_run_dir(run_dir: Path) -> Job:
                profile=config["profile"], out=str(out), command="")
 
 
-def _demo_path(prof: dict[str, Any], category: str) -> Path:
+def prepare_shared(jobs: list["Job"], workers: int = 1) -> None:
+    """Build the assets and demonstrations the jobs share, once, before they start (each job
+    would otherwise build them under a lock while the others wait); demos with `workers`
+    processes."""
+    done: set[tuple[str, str]] = set()
+    for job in jobs:
+        spec, cfg, _, run_dir = job.resolve()
+        if is_done(run_dir):
+            continue
+        prof = job.profile
+        key = (job.category, hash_json({k: prof[k] for k in ("task", "demos")}))
+        if key in done:
+            continue
+        needs = spec.needs_demos(cfg)
+        if not needs and (job.category, "assets") in done:
+            continue
+        _object_ids(prof, job.category)
+        done.add((job.category, "assets"))
+        if needs:
+            print(f"preparing demos for {job.category} ({prof['demos']['num']}, {prof['demos']['planner']}) "
+                  f"with {workers} worker(s)", file=sys.stderr, flush=True)
+            _demo_path(prof, job.category, workers=max(workers, int(prof["demos"]["workers"])))
+            done.add(key)
+
+
+def _demo_path(prof: dict[str, Any], category: str, workers: int | None = None) -> Path:
     try:
         from ilad_bench.demos import ensure_demos
     except ImportError as e:
@@ -258,7 +284,8 @@ def _demo_path(prof: dict[str, Any], category: str) -> Path:
     with _lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
         return Path(
             ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
-                         delta=float(d["delta"]), profile=d["profile"], workers=int(d["workers"]))
+                         delta=float(d["delta"]), profile=d["profile"],
+                         workers=int(d["workers"]) if workers is None else workers)
         )
 
 
@@ -320,7 +347,7 @@ NOT_HASHED = {"harness": ("progress_every_s", "torch_threads", "keep_checkpoints
 
 
 def _result_relevant(config: dict[str, Any]) -> dict[str, Any]:
-    prof = {k: (dict(v) if isinstance(v, dict) else v) for k, v in config["profile"].items()}
+    prof = {k: (dict(v) if isinstance(v, dict) else v) for k, v in config["profile"].items() if k != "overrides"}
     for section, keys in NOT_HASHED.items():
         for k in keys:
             prof.get(section, {}).pop(k, None)
@@ -454,6 +481,7 @@ def _run_job(job: Job) -> dict[str, Any]:
         result = {
             **{k: config[k] for k in ("method", "variant", "label", "category", "seed")},
             "profile": prof["profile"],
+            "overrides": list(prof.get("overrides", [])),
             "split": "test",
             "iteration": it,
             "test_objects": test_ids,

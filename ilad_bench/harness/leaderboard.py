@@ -13,7 +13,7 @@ from ilad_bench.errors import IladBenchError
 from ilad_bench.harness import results as results_mod
 from ilad_bench.harness import tables
 from ilad_bench.harness.job import slug
-from ilad_bench.io import atomic_write_json, atomic_write_text, read_json
+from ilad_bench.io import atomic_write_json, atomic_write_text, hash_json, read_json
 
 SCHEMA_VERSION = 1
 
@@ -37,7 +37,10 @@ def validate(data: Any, root: Path | None = None) -> None:
 def file_for(method: str, variant: str, profile: str, root: Path | None = None) -> Path:
     """Results file of a method variant under a profile."""
     name = method + (f"-{slug(variant)}" if variant else "")
-    return (root or paths.leaderboard_dir()) / "results" / f"{name}.{slug(profile)}.json"
+    prof = slug(profile)
+    if len(prof) > 40:  # a profile with overrides: its name and a hash of the rest
+        prof = f"{slug(profile.split(' + ')[0])}-custom-{hash_json(profile)[:8]}"
+    return (root or paths.leaderboard_dir()) / "results" / f"{name}.{prof}.json"
 
 
 def _entry(r: results_mod.Result) -> dict[str, Any]:

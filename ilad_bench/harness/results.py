@@ -9,6 +9,7 @@ from typing import Any
 
 from ilad_bench.harness.job import RESULT_FILE
 from ilad_bench.io import read_json
+from ilad_bench.profiles import profile_label
 
 REQUIRED = {"method": str, "label": str, "category": str, "seed": int, "success_at_end": float, "success_once": float}
 
@@ -23,6 +24,7 @@ class Result:
     category: str
     seed: int
     profile: str
+    """Profile name, plus its overrides when there were any (`profiles.profile_label`)."""
     success_at_end: float
     success_once: float
     trials: int
@@ -62,7 +64,7 @@ def load_result(run_dir: Path) -> Result:
         raise ValueError(f"malformed {RESULT_FILE}: {problem}")
     return Result(
         method=data["method"], variant=str(data.get("variant", "")), label=data["label"], category=data["category"],
-        seed=int(data["seed"]), profile=str(data.get("profile", "")), success_at_end=float(data["success_at_end"]),
+        seed=int(data["seed"]), profile=profile_label(str(data.get("profile", "")), data.get("overrides") or []), success_at_end=float(data["success_at_end"]),
         success_once=float(data["success_once"]), trials=int(data.get("trials", 0)),
         train_wall_s=float(data.get("train_wall_s", 0.0)), run_dir=Path(run_dir),
     )

@@ -10,7 +10,6 @@ pre-training) is reported separately. DAPG+PC and ILAD train on SCRIPTED stand-i
 from __future__ import annotations
 
 import dataclasses
-import json
 import platform
 import tempfile
 import time
@@ -107,6 +106,7 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
         rows = [r for _, r in ctx.logger.rows]
         skip = 1 if len(rows) > 1 else 0
         sim = [r["time_sim_s"] for r in rows[skip:]]
+        pol = [r["time_policy_s"] for r in rows[skip:]]
         learn = [r["time_learn_s"] for r in rows[skip:]]
         per_it = [(ends[i] - ends[i - 1]) if i > 0 else None for i in range(len(ends))][skip:]
         per_it_s = [p for p in per_it if p is not None] or [sim[0] + learn[0]]
@@ -116,11 +116,12 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
             "iterations_per_minute": 60.0 / mean_it,
             "seconds_per_iteration": mean_it,
             "simulation_s": sum(sim) / len(sim),
+            "rollout_policy_s": sum(pol) / len(pol),
             "learning_s": sum(learn) / len(learn),
-            "simulation_share": sum(sim) / max(sum(sim) + sum(learn), 1e-9),
+            "simulation_share": sum(sim) / max(sum(sim) + sum(pol) + sum(learn), 1e-9),
             "env_steps_per_iteration": steps,
-            "env_steps_per_s_in_rollouts": steps / max(sum(sim) / len(sim), 1e-9),
-            "setup_s": (ends[0] - t0) - (rows[0]["time_sim_s"] + rows[0]["time_learn_s"]) if ends else total,
+            "env_steps_per_s_in_rollouts": steps / max((sum(sim) + sum(pol)) / len(sim), 1e-9),
+            "setup_s": (ends[0] - t0) - (rows[0]["time_sim_s"] + rows[0]["time_policy_s"] + rows[0]["time_learn_s"]) if ends else total,
             "trajectories_per_iter": mcfg.trajectories_per_iter,
             "num_envs": mcfg.num_envs,
         }
@@ -132,10 +133,11 @@ def main(argv: list[str]) -> int:
     cfg = tyro.cli(BenchMethodsConfig, args=argv, prog="ilad-bench bench methods")
     res = measure(cfg)
     print(f"profile {res['profile']}, category {res['category']}; {res['machine']}")
-    print(f"{'method':<9} {'it/min':>7} {'s/it':>7} {'sim s':>7} {'learn s':>8} {'sim %':>6} {'steps/s':>8} {'setup s':>8}  (traj/it, envs)")
+    print("sim = inside env.reset/step; policy = action sampling during rollouts; learn = everything after the rollouts")
+    print(f"{'method':<9} {'it/min':>7} {'s/it':>7} {'sim s':>7} {'policy s':>8} {'learn s':>8} {'sim %':>6} {'steps/s':>8} {'setup s':>8}  (traj/it, envs)")
     for name, m in res["methods"].items():
         print(
-            f"{name:<9} {m['iterations_per_minute']:>7.2f} {m['seconds_per_iteration']:>7.2f} {m['simulation_s']:>7.2f} "
+            f"{name:<9} {m['iterations_per_minute']:>7.2f} {m['seconds_per_iteration']:>7.2f} {m['simulation_s']:>7.2f} {m['rollout_policy_s']:>8.2f} "
             f"{m['learning_s']:>8.2f} {100 * m['simulation_share']:>5.0f}% {m['env_steps_per_s_in_rollouts']:>8.0f} {m['setup_s']:>8.1f}"
             f"  ({m['trajectories_per_iter']}, {m['num_envs']})"
         )

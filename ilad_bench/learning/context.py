@@ -6,13 +6,14 @@ method outside the harness needs."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 import torch
 
 from ilad_bench.api import Agent, DemoDataset, MethodContext, TaskFactory
 from ilad_bench.harness.store import FileCheckpointStore
+
 
 class ListLogger:
     """`ilad_bench.api.Logger` that keeps everything in memory (tests, benchmarks)."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 import torch
@@ -47,6 +48,8 @@ class RolloutBatch:
     success: torch.Tensor
     """(B,) bool: `info["success"]` at the episode's last step."""
     horizon: int
+    env_time_s: float = 0.0
+    """Wall time spent inside env.reset/env.step (the rest of the rollout is the policy)."""
 
     @property
     def num_steps(self) -> int:
@@ -89,8 +92,11 @@ def collect_rollouts(
     rounds = math.ceil(num_trajectories / E)
     log_std = policy.log_std.detach()
     parts: list[dict[str, torch.Tensor]] = []
+    env_time = 0.0
     for r in range(rounds):
+        t0 = time.perf_counter()
         obs, _ = env.reset(seed=derive_seeds(seed, iteration, r, n=E))
+        env_time += time.perf_counter() - t0
         gen = torch_generator(seed, iteration, r, 7919)
         store = {k: [] for k in obs_keys}
         acts, rews, vals = [], [], []
@@ -102,7 +108,9 @@ def collect_rollouts(
             mean = policy(o)
             noise = torch.randn(mean.shape, generator=gen).to(device)
             action = mean + torch.exp(log_std) * noise
+            t0 = time.perf_counter()
             obs, reward, terminated, truncated, info = env.step(action.clamp(-1.0, 1.0))
+            env_time += time.perf_counter() - t0
             for k in obs_keys:
                 store[k].append(o[k])
             acts.append(action)
@@ -145,4 +153,5 @@ def collect_rollouts(
         terminated=cat["terminated"],
         success=cat["success"],
         horizon=T,
+        env_time_s=env_time,
     )

@@ -7,8 +7,10 @@ BC pre-training and DAPG's demo term; ILAD replaces that term by Eq. 1's second 
 A method supplies a `TrainerSpec`; the method-specific maths (the demo weights) stay in its file.
 
 Resuming: a checkpoint holds every network, optimizer and normalizer; all randomness of iteration
-k is derived from (ctx.seed, k) (see `rollout.py`), so a killed job resumed from
-`ctx.checkpoints.latest()` ends with exactly the parameters of an uninterrupted one.
+k is derived from (ctx.seed, k) (see `rollout.py`); and the env is restarted after every
+checkpoint, because a PhysX scene is not history-independent across seeded resets (measured: the
+same actions diverge after ~65 steps in a scene that ran earlier episodes). So a killed job resumed
+from `ctx.checkpoints.latest()` ends with exactly the parameters of an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -90,9 +92,9 @@ class PointCloudPGConfig(BCConfig, PointNetConfig, PGConfig):
 class DemoPGConfig(PointCloudPGConfig):
     """PointCloudPGConfig plus the demonstrations and DAPG's demo weight lambda0 * lambda1^k."""
 
-    num_demos: int = 0
-    """Use only the first N demo trajectories; 0 uses all the harness provides (the profile's
-    [demos] num: the paper's 100, or 1000 for "large"; the harness labels those variants)."""
+    num_demos: int = 100
+    """Demo trajectories used (paper: 100; 1000 = "large"); the first N of the dataset, 0 = all.
+    The harness sets it from the profile's demos.num (`--demos N`)."""
     lambda0: float = 0.1
     """lambda0 of the demo weight lambda0 * lambda1^k (paper supplementary: 0.1)."""
     lambda1: float = 0.99
@@ -100,9 +102,10 @@ class DemoPGConfig(PointCloudPGConfig):
 
 
 def demos_label(num_demos: int) -> str:
-    """Variant label part of a demo subset: "" when all demos are used, else "first <n> demos"
-    (the harness adds the dataset's own labels, e.g. "large")."""
-    return "" if num_demos <= 0 else f"first {num_demos} demos"
+    """Variant label of a demo count: "" for the paper's 100 (or 0 = all), "large" for 1000,
+    else "<n> demos". (The harness sets num_demos from the profile's demos.num and adds the other
+    demo settings, e.g. "RRT demos", itself.)"""
+    return "" if num_demos in (0, 100) else "large" if num_demos == 1000 else f"{num_demos} demos"
 
 
 @dataclasses.dataclass
@@ -334,7 +337,7 @@ class Trainer:
         cfg, spec, ctx = self.cfg, self.spec, self.ctx
         t0 = time.perf_counter()
         batch = collect_rollouts(env, self.policy, cfg.trajectories_per_iter, seed=ctx.seed, iteration=k, device=self.device, obs_keys=self.obs_keys)
-        t_sim = time.perf_counter() - t0
+        t_rollout = time.perf_counter() - t0
         gen = torch_generator(ctx.seed, k, 5)
         obs = batch.flat_obs()
         acts = batch.flat(batch.actions)
@@ -391,7 +394,7 @@ class Trainer:
         if self.critic is not None:
             self.critic.norm.update(s_flat)
             metrics["critic_loss"] = fit_regression(self.critic, self.critic_opt, (s_flat, t_flat, acts), r_flat, cfg, gen)  # type: ignore[arg-type]
-        t_learn = time.perf_counter() - t0 - t_sim
+        t_learn = time.perf_counter() - t0 - t_rollout
         ep_ret = (batch.rewards * batch.valid).sum(1)
         metrics.update(
             return_mean=float(ep_ret.mean()),
@@ -399,7 +402,8 @@ class Trainer:
             episode_length=float(batch.valid.sum(1).float().mean()),
             env_steps=float(batch.num_steps),
             log_std_mean=float(self.policy.log_std.detach().mean()),
-            time_sim_s=t_sim,
+            time_sim_s=batch.env_time_s,
+            time_policy_s=t_rollout - batch.env_time_s,
             time_learn_s=t_learn,
         )
         return metrics

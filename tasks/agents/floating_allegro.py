@@ -182,13 +182,34 @@ FINGERTIP_FRICTION = (2.0, 1.5, 0.0)
 
 def _register_agent_class() -> type:
     """Define and register the ManiSkill agent class (called once by `register_agent()`)."""
+    import dataclasses
+
     from mani_skill.agents.base_agent import BaseAgent, Keyframe
     from mani_skill.agents.controllers import PDJointPosControllerConfig, deepcopy_dict
+    from mani_skill.agents.controllers.pd_joint_pos import PDJointPosController
     from mani_skill.agents.registration import REGISTERED_AGENTS, register_agent as ms_register_agent
     from mani_skill.utils import sapien_utils
 
     if AGENT_UID in REGISTERED_AGENTS:
         return REGISTERED_AGENTS[AGENT_UID].agent_cls
+
+    class FastPDJointPosController(PDJointPosController):
+        """ManiSkill's PD joint position controller; on the CPU backend the 22 drive targets
+        are written straight to the PhysX joints (ManiSkill's per-joint wrappers cost about
+        0.4 ms per control step, measured; same effect)."""
+
+        def set_drive_targets(self, targets):
+            if self.scene.gpu_sim_enabled:
+                return super().set_drive_targets(targets)
+            joints = getattr(self, "_px_joints", None)
+            if joints is None:
+                joints = self._px_joints = [j._objs[0] for j in self.joints]
+            for joint, value in zip(joints, targets[0].tolist()):
+                joint.set_drive_target(value)
+
+    @dataclasses.dataclass
+    class FastPDJointPosControllerConfig(PDJointPosControllerConfig):
+        controller_cls = FastPDJointPosController
 
     class FloatingAllegroHandRight(BaseAgent):
         """Floating right Allegro hand (22 DoF). See the module docstring for frames and joint order."""
@@ -218,10 +239,10 @@ def _register_agent_class() -> type:
             damping = [g[1] for g in gains]
             force = [g[2] for g in gains]
             delta = np.array([DELTA_TRANSLATION] * 3 + [DELTA_ROTATION] * 3 + [DELTA_FINGER] * n_f)
-            joint_delta_pos = PDJointPosControllerConfig(
+            joint_delta_pos = FastPDJointPosControllerConfig(
                 list(JOINT_NAMES), list(-delta), list(delta), stiffness, damping, force, use_delta=True
             )
-            joint_pos = PDJointPosControllerConfig(list(JOINT_NAMES), None, None, stiffness, damping, force)
+            joint_pos = FastPDJointPosControllerConfig(list(JOINT_NAMES), None, None, stiffness, damping, force)
             return deepcopy_dict(dict(pd_joint_delta_pos=joint_delta_pos, pd_joint_pos=joint_pos))
 
         def _after_init(self) -> None:
