@@ -8,9 +8,14 @@ physics variant of `SWEEP` too. Our rollouts use the scripted grasp-and-carry, s
 a held object and a moving hand are all part of what is timed. The machine's load average is
 printed with the figures (the machine is shared).
 
-Measured gains (see docs/tasks.md for the table with its machine load): the defaults in
-`ilad_bench.tasks.objects.PhysicsSettings` come from the sweep below; each row changes one
+Measured gains (docs/tasks.md has the full table with its machine load): the defaults in
+`ilad_bench.tasks.objects.PhysicsSettings` come from the sweep below, each row changing one
 setting from ManiSkill's defaults (15 position iterations, contact offset 0.02 m) towards ours.
+One run at load 10 on 2 cores (best episode, steps/s): ManiSkill defaults 210; contact offset
+0.005: 295 (1.4x); and 8 iterations: 369-429 (1.3-1.45x more; grasps hold); 4 iterations 375
+(grasps fail more); Adroit 1807 steps/s at 100 Hz = 18.1 sim s/s, ours 18.4-21.4 sim s/s
+(1.0-1.2x). Overhead removed in the task code (per-step quantities shared by obs and reward,
+cheap quaternion rotations, direct PhysX drive targets on CPU) roughly halved the step time.
 """
 
 from __future__ import annotations

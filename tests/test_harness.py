@@ -178,6 +178,7 @@ def test_two_methods_two_seeds_in_a_process_pool_then_table(tmp_path: Path, caps
     assert len(cells) == 7 and "(n=2)" in cells[3] and cells[1] == "—" and cells[6] == "—"
 
 
+@pytest.mark.slow
 def test_ray_executor_runs_a_smoke_job(tmp_path: Path) -> None:
     pytest.importorskip("ray", reason='Ray is not installed (pip install "ilad-bench[ray]")')
     env_pp = os.environ.get("PYTHONPATH", "")

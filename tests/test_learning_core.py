@@ -92,8 +92,8 @@ def test_npg_step_respects_kl_target(kl_target: float) -> None:
     assert 0.0 < after_kl <= kl_target
     assert stats["kl"] == pytest.approx(after_kl)
     assert float(surrogate().detach()) - before >= 0.0
-    # the quadratic model puts the full step on the KL boundary: the accepted one is within a few halvings
-    assert after_kl >= kl_target * 0.5**6
+    # the quadratic model puts the full step on the KL boundary: the accepted one is a few shrinks away
+    assert stats["step_fraction"] >= 0.8**5 and after_kl >= kl_target * 0.8**10
 
 
 def test_npg_step_rejected_leaves_parameters() -> None:

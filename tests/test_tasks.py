@@ -281,3 +281,20 @@ def test_cpu_env_draws_an_object_per_reset_and_parks_the_others() -> None:
         assert seen == {0, 1}
     finally:
         env.close()
+
+
+@pytest.mark.slow
+def test_tasks_render_cli_writes_a_frame_strip(tmp_path) -> None:
+    from conftest import vulkan_available
+
+    if not vulkan_available():
+        pytest.skip("no Vulkan render device: rollouts cannot be rendered")
+    import imageio.v2 as imageio
+
+    from ilad_bench.commands.tasks import main
+
+    out = tmp_path / "strip.png"
+    assert main(["render", "--task", "ILADRelocateCan-v1", "--object-id", CAN, "--out", str(out),
+                 "--steps", "3", "--frames", "2", "--size", "64"]) == 0
+    img = imageio.imread(out)
+    assert img.shape[:2] == (64, 128) and img.std() > 0

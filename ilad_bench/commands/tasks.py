@@ -37,9 +37,11 @@ class RenderConfig:
     policy: Literal["scripted", "random"] = "scripted"
     """Scripted grasp-and-carry, or uniform random actions."""
     split: Literal["train", "test"] = "train"
+    """Object split to draw from."""
     object_id: str | None = None
     """One object id of the category (default: drawn by the reset)."""
     seed: int = 0
+    """Reset seed (object, placement, goal) and seed of the random policy."""
     frames: int = 8
     """Frames in a .png strip."""
     size: int = 512
@@ -114,9 +116,20 @@ def render_rollout(cfg: RenderConfig) -> Path:
         strip = np.concatenate([frames[i] for i in idx], axis=1)
         with io.atomic_path(cfg.out) as tmp:
             imageio.imwrite(tmp, strip, format="png")
-    else:
-        with io.atomic_path(cfg.out) as tmp:
+    else:  # ffmpeg picks its container by file extension: write beside the target, then rename
+        import os
+        import tempfile
+
+        cfg.out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{cfg.out.stem}.", suffix=cfg.out.suffix, dir=cfg.out.parent)
+        os.close(fd)
+        try:
             imageio.mimwrite(tmp, frames, format="FFMPEG", fps=20)
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, cfg.out)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
     return cfg.out
 
 

@@ -48,8 +48,10 @@ class CEMConfig:
     """Weight of the object-motion term."""
     delta: float = 0.06
     """Stop when the cost of the executed state falls below this."""
-    max_steps: int = 80
+    max_steps: int = 60
     """Give up (failed attempt) after this many executed actions."""
+    patience: int = 12
+    """Give up when the executed cost has not improved by 2% for this many steps."""
 
 
 class RolloutSim(Protocol):

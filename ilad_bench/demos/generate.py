@@ -59,7 +59,7 @@ PROFILES: dict[str, DemoProfile] = {
         train_objects=2,
     ),
     "quick": DemoProfile(
-        CEMConfig(samples=64, elites=8, horizon=5, iterations=2, max_steps=80),
+        CEMConfig(samples=64, elites=8, horizon=5, iterations=2),
         RRTConfig(),
         SynthesisConfig(batch=48),
         ValidationConfig(),
@@ -240,10 +240,12 @@ class DemoWorker:
         c = now_cost()
         if self.spec.planner == "cem":
             planner = CEMPlanner(self.sim, cost, 22, self.cem_cfg, rng)
-            while c >= self.spec.delta and len(actions) < max_steps:
+            best, since = c, 0
+            while c >= self.spec.delta and len(actions) < max_steps and since < self.cem_cfg.patience:
                 a, _ = planner.act(u.get_state_dict())
                 done = execute(a)
                 c = now_cost()
+                best, since = (c, 0) if c < 0.98 * best else (best, since + 1)
                 if done:
                     break
         else:

@@ -3,7 +3,7 @@
 g  = grad of the surrogate (Eq. 1 of the paper, or plain policy gradient),
 x  = F^-1 g by conjugate gradient (10 iterations, damping 1e-4) with Fisher-vector products from
      the Hessian of the mean KL (Schulman et al. 2015, TRPO, Appendix C),
-step = sqrt(2 delta / x^T F x) x, then a backtracking line search that halves the step until the
+step = sqrt(2 delta / x^T F x) x, then a backtracking line search that shrinks the step (x0.8) until the
      mean KL is at most delta and the surrogate does not decrease (TRPO Sec. 6).
 """
 
@@ -28,9 +28,10 @@ class NPGConfig:
     cg_damping: float = 1e-4
     """Damping added to the Fisher matrix: (F + damping I) x = g."""
     max_backtracks: int = 10
-    """Line-search halvings before the step is rejected."""
-    backtrack_ratio: float = 0.5
-    """Step shrink factor per line-search try."""
+    """Line-search tries before the step is rejected."""
+    backtrack_ratio: float = 0.8
+    """Step shrink factor per line-search try (0.8 as Spinning Up's TRPO: the quadratic model's
+    full step often lands just past the KL target, and halving would waste 3/4 of it)."""
     gamma: float = 0.995
     """Discount factor."""
     gae_lambda: float = 0.97

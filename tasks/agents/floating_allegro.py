@@ -171,7 +171,8 @@ DELTA_FINGER = 0.2
 
 #: PD drive gains (stiffness, damping, force limit). The hand's links have gravity disabled
 #: (a floating hand stands for an arm holding it). Base translation: a 0.5 kg object sags the
-#: hand by m g / k = 0.5 mm. Fingers: 4 fingers x 5 N at the tip hold 0.5 kg with friction 1.
+#: hand by m g / k = 0.5 mm. Fingers: the Allegro's effort limit (10 Nm); stiffer fingers
+#: (1e3) measured worse in the scripted grasp (objects squeezed out), see docs/tasks.md.
 BASE_TRANSLATION_GAINS = (1e4, 3e2, 500.0)
 BASE_ROTATION_GAINS = (1e3, 3e1, 200.0)
 FINGER_GAINS = (3e2, 1e1, 10.0)
