@@ -217,6 +217,7 @@ def test_grasps_preview_cli(smoke, tmp_path):
 
 
 @pytest.mark.render
+@pytest.mark.slow
 def test_demos_render_cli(smoke, tmp_path):
     from conftest import vulkan_available
 
@@ -228,8 +229,10 @@ def test_demos_render_cli(smoke, tmp_path):
 
     out = tmp_path / "d.mp4"
     assert main(["render", str(smoke["path"]), "--out", str(out), "--max-demos", "1"]) == 0
-    frames = list(imageio.get_reader(str(out)))
-    assert len(frames) >= 2 and frames[0].ndim == 3
+    reader = imageio.get_reader(str(out), format="FFMPEG")
+    first = reader.get_data(0)
+    assert reader.count_frames() >= 2 and first.ndim == 3 and first.std() > 1  # not a blank frame
+    reader.close()
 
 
 def test_demos_generate_cli_returns_existing_dataset(smoke, capsys):
