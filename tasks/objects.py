@@ -36,6 +36,10 @@ class PhysicsSettings:
     bounce_threshold: float = 2.0
     enable_pcm: bool = True
     """Persistent contact manifolds (needed for stable resting of convex hulls)."""
+    enhanced_determinism: bool = False
+    """PhysX enhanced determinism (`SceneConfig.enable_enhanced_determinism`): the result of a
+    step no longer depends on the order in which contact pairs were found, i.e. on the scene's
+    history. Not needed for history independence here (see docs/tasks.md, "Determinism")."""
 
     def sim_config(self) -> dict[str, Any]:
         """These settings as ManiSkill's `sim_config` dict."""
@@ -49,6 +53,7 @@ class PhysicsSettings:
                 rest_offset=self.rest_offset,
                 bounce_threshold=self.bounce_threshold,
                 enable_pcm=self.enable_pcm,
+                enable_enhanced_determinism=self.enhanced_determinism,
             ),
         )
 
@@ -59,7 +64,22 @@ class PhysicsSettings:
         physx.set_shape_config(contact_offset=self.contact_offset, rest_offset=self.rest_offset)
         physx.set_body_config(solver_position_iterations=self.solver_position_iterations,
                               solver_velocity_iterations=self.solver_velocity_iterations)
-        physx.set_scene_config(bounce_threshold=self.bounce_threshold, enable_pcm=self.enable_pcm)
+        physx.set_scene_config(bounce_threshold=self.bounce_threshold, enable_pcm=self.enable_pcm,
+                               enable_enhanced_determinism=self.enhanced_determinism)
+
+    def settle_key(self) -> dict[str, Any]:
+        """The fields that the drop-settling of resting poses depends on (the cache key of
+        `tasks.resting`): fields added later with their default value are left out, so old
+        caches stay valid."""
+        out = dataclasses.asdict(self)
+        for name in _NOT_IN_SETTLE_KEY:
+            if out[name] == getattr(PhysicsSettings, name):
+                out.pop(name)
+        return out
+
+
+#: PhysicsSettings fields left out of the resting-pose cache key while at their defaults.
+_NOT_IN_SETTLE_KEY = ("enhanced_determinism",)
 
 
 def principal_inertia(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -130,6 +130,10 @@ class ILADRelocateEnv(BaseEnv):
         cpu_pool_size: on physx_cpu, load at most this many objects (a seeded subset).
         physics: overrides of `PhysicsSettings` fields (dict), e.g. {"solver_position_iterations": 15}.
         settle_poses: resting poses per object (>= 20).
+        history_independent: on physx_cpu, a seeded reset rebuilds the scene (unless it was
+            not stepped since it was built), so that `reset(seed=s)` and the same actions give
+            bitwise the same trajectory as in a fresh env, whatever ran before. Off by default:
+            a rebuild costs about as much as an episode (docs/tasks.md, "Determinism").
     """
 
     SUPPORTED_ROBOTS = [fa.AGENT_UID]
@@ -149,6 +153,7 @@ class ILADRelocateEnv(BaseEnv):
         cpu_pool_size: int | None = None,
         physics: dict | None = None,
         settle_poses: int = 24,
+        history_independent: bool = False,
         robot_uids: str = fa.AGENT_UID,
         **kwargs: Any,
     ):
@@ -169,6 +174,9 @@ class ILADRelocateEnv(BaseEnv):
         self.camera_cloud = CameraCloudConfig(**{"num_points": self.num_points, **(camera_cloud or {})})
         self.camera_resolution = int(camera_resolution)
         self.cpu_pool_size = cpu_pool_size
+        self.history_independent = bool(history_independent)
+        self._stepped_since_build = False
+        self._pool_assets: np.ndarray | None = None
         self.assets = load_objects(category, split, list(object_ids) if object_ids else None)
         if not self.assets:
             raise IladBenchError(f"no {split} objects for category {category!r}; build them with `ilad-bench assets build`")
@@ -245,7 +253,9 @@ class ILADRelocateEnv(BaseEnv):
             pool_idx = idx
         else:
             pool = np.arange(n_assets)
-            if self.cpu_pool_size is not None and self.cpu_pool_size < n_assets:
+            if self._pool_assets is not None:  # a rebuild keeps the objects of the first build
+                pool = self._pool_assets
+            elif self.cpu_pool_size is not None and self.cpu_pool_size < n_assets:
                 pool = np.sort(rng.choice(n_assets, size=int(self.cpu_pool_size), replace=False))
             self._pool = []
             for j, a in enumerate(pool):
@@ -262,7 +272,7 @@ class ILADRelocateEnv(BaseEnv):
             self._rest_all = torch.as_tensor(self._rest_np, dtype=torch.float32)
             self._points_all = torch.as_tensor(self._points_np)
             self._com_all = torch.as_tensor(self._com_np)
-            self.asset_idx = torch.as_tensor(pool_idx, dtype=torch.long).reshape(-1)
+            self.asset_idx = torch.tensor(np.array(pool_idx), dtype=torch.long).reshape(-1)  # a copy: _activate writes it
             self.goal_pos = torch.zeros(self.num_envs, 3)
             self.rest_com_height = torch.zeros(self.num_envs)
         goal = self.scene.create_actor_builder()
@@ -287,13 +297,20 @@ class ILADRelocateEnv(BaseEnv):
         links = [l for l in self.agent.robot.get_links() if len(l._bodies[0].get_collision_shapes()) > 0]
         self._hand_collision_links = links
         self._hand_entities = {l._bodies[0].entity for l in links} if not self.gpu_sim_enabled else set()
+        self._stepped_since_build = False
 
     # ------------------------------------------------------------------------------------------
     # episode
     def reset(self, seed: int | list[int] | None = None, options: dict | None = None):
         """ManiSkill's reset. The task's own randomness (object, resting pose, placement, goal)
         comes from a torch generator seeded by `seed` and continued by unseeded resets, so a
-        seeded reset followed by any sequence of resets is reproducible."""
+        seeded reset followed by any sequence of resets is reproducible. With
+        `history_independent` (physx_cpu), a seeded reset of a scene that has been stepped
+        rebuilds it: PhysX keeps contact and broad-phase state across teleports that no
+        pose/velocity reset clears (docs/tasks.md, "Determinism")."""
+        if (seed is not None and self.history_independent and self._stepped_since_build
+                and not self.gpu_sim_enabled):
+            options = dict(options or {}, reconfigure=True)
         if seed is not None or getattr(self, "_gen", None) is None:
             seeds = [2022] if seed is None else ([seed] if np.isscalar(seed) else list(seed))
             s = int(np.random.SeedSequence([int(v) for v in seeds]).generate_state(1)[0])
@@ -405,6 +422,7 @@ class ILADRelocateEnv(BaseEnv):
 
     def step(self, action: Any):
         """ManiSkill's step, except that only `fail` terminates (success is judged at the end)."""
+        self._stepped_since_build = True
         obs, reward, _, truncated, info = super().step(action)
         return obs, reward, info["fail"].clone(), truncated, info
 

@@ -110,7 +110,7 @@ def settle(asset: Any, physics: PhysicsSettings = PhysicsSettings(), cfg: Settle
 def resting_poses(asset: Any, physics: PhysicsSettings = PhysicsSettings(), cfg: SettleConfig = SettleConfig()) -> np.ndarray:
     """Cached `settle(asset)`: (n, 8) float64 resting poses of `asset`, computed once per object
     content, physics settings and settle config."""
-    key = io.hash_json({"asset": asset_key(asset), "physics": dataclasses.asdict(physics),
+    key = io.hash_json({"asset": asset_key(asset), "physics": physics.settle_key(),
                         "settle": dataclasses.asdict(cfg), "v": _SETTLE_VERSION})[:16]
     path = paths.cache_dir() / "resting" / f"{asset.object_id}-{key}.npy"
     if path.exists():
