@@ -12,8 +12,10 @@ import sapien
 
 from ilad_bench import io
 
-#: Friction of the objects (static, dynamic), as DexPoint/DexArt use for ShapeNet objects.
-OBJECT_FRICTION = (1.0, 1.0)
+#: Friction of the objects (static, dynamic), as DexPoint uses (1.5, 1.0): with 1.0/1.0 the
+#: scripted grasp let a 0.5 kg can slip in some placements (docs/tasks.md, "Grasp strength").
+#: Not part of the resting-pose cache key (resting poses barely depend on it).
+OBJECT_FRICTION = (1.5, 1.0)
 #: Friction of the table top (static, dynamic).
 TABLE_FRICTION = (0.5, 0.5)
 
@@ -97,9 +99,10 @@ def principal_inertia(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def add_object_shapes(builder: Any, asset: Any, material: "sapien.physx.PhysxMaterial | None" = None,
-                      visual: bool = True) -> Any:
+                      visual: bool = True, mass_kg: float | None = None) -> Any:
     """Add an object's CoACD hulls (collision), visual mesh and mass properties to a SAPIEN or
-    ManiSkill actor builder; returns the builder."""
+    ManiSkill actor builder; returns the builder. `mass_kg` overrides the manifest's mass
+    (the inertia is scaled by the same factor: a uniform change of density)."""
     if material is None:
         material = sapien.physx.PhysxMaterial(OBJECT_FRICTION[0], OBJECT_FRICTION[1], 0.0)
     for hull in asset.collision_meshes:
@@ -107,7 +110,10 @@ def add_object_shapes(builder: Any, asset: Any, material: "sapien.physx.PhysxMat
     if visual:
         builder.add_visual_from_file(str(asset.visual_mesh))
     moments, q = principal_inertia(np.asarray(asset.inertia))
-    builder.set_mass_and_inertia(float(asset.mass_kg), sapien.Pose(np.asarray(asset.center_of_mass, dtype=np.float64), q), moments)
+    mass = float(asset.mass_kg)
+    if mass_kg is not None:
+        moments, mass = moments * (float(mass_kg) / mass), float(mass_kg)
+    builder.set_mass_and_inertia(mass, sapien.Pose(np.asarray(asset.center_of_mass, dtype=np.float64), q), moments)
     return builder
 
 

@@ -130,6 +130,9 @@ class ILADRelocateEnv(BaseEnv):
         cpu_pool_size: on physx_cpu, load at most this many objects (a seeded subset).
         physics: overrides of `PhysicsSettings` fields (dict), e.g. {"solver_position_iterations": 15}.
         settle_poses: resting poses per object (>= 20).
+        object_mass: override every object's mass (kg), inertia scaled alike (a uniform
+            density change; the resting poses stay those of the nominal mass): for grasp
+            strength checks, e.g. 0.5 kg (issue 3).
         history_independent: on physx_cpu, a seeded reset rebuilds the scene (unless it was
             not stepped since it was built), so that `reset(seed=s)` and the same actions give
             bitwise the same trajectory as in a fresh env, whatever ran before. Off by default:
@@ -153,6 +156,7 @@ class ILADRelocateEnv(BaseEnv):
         cpu_pool_size: int | None = None,
         physics: dict | None = None,
         settle_poses: int = 24,
+        object_mass: float | None = None,
         history_independent: bool = False,
         robot_uids: str = fa.AGENT_UID,
         **kwargs: Any,
@@ -175,6 +179,9 @@ class ILADRelocateEnv(BaseEnv):
         self.camera_resolution = int(camera_resolution)
         self.cpu_pool_size = cpu_pool_size
         self.history_independent = bool(history_independent)
+        if object_mass is not None and not float(object_mass) > 0:
+            raise IladBenchError(f"object_mass={object_mass}: give a positive mass in kg, or None for the manifest's")
+        self.object_mass = None if object_mass is None else float(object_mass)
         self._stepped_since_build = False
         self._pool_assets: np.ndarray | None = None
         self.assets = load_objects(category, split, list(object_ids) if object_ids else None)
@@ -242,7 +249,7 @@ class ILADRelocateEnv(BaseEnv):
             actors = []
             for i, a in enumerate(idx):
                 builder = self.scene.create_actor_builder()
-                add_object_shapes(builder, self.assets[a])
+                add_object_shapes(builder, self.assets[a], mass_kg=self.object_mass)
                 builder.set_scene_idxs([i])
                 builder.initial_pose = sapien.Pose(p=[0, 0, 1.0])  # placed by _initialize_episode
                 actors.append(builder.build(name=f"object-{i}"))
@@ -260,7 +267,7 @@ class ILADRelocateEnv(BaseEnv):
             self._pool = []
             for j, a in enumerate(pool):
                 builder = self.scene.create_actor_builder()
-                add_object_shapes(builder, self.assets[a])
+                add_object_shapes(builder, self.assets[a], mass_kg=self.object_mass)
                 builder.initial_pose = self._park_pose(j, int(a))
                 self._pool.append(builder.build(name=f"object-{self.assets[a].object_id}"))
             self._pool_assets = pool

@@ -21,13 +21,14 @@ from ilad_bench.tasks.agents import floating_allegro as fa
 
 #: Palm centre relative to the base joints' origin at zero base rotation (chain frame).
 _PALM_FROM_BASE = (-0.035, 0.0, -0.03)
-#: Closed-hand finger targets by joint name (rad): fingers flexed, thumb opposed.
+#: Closed-hand finger targets by joint name (rad): flexion joints at their upper limits (1.6 rad)
+#: and the thumb curled (joints 13-15) so that it opposes the fingers around the object. The
+#: targets lie past the contact on purpose: the joint PD then presses with up to its force
+#: limit (a grasp that only reaches its targets does not squeeze and lets 0.5 kg slip).
 CLOSED_FINGERS: dict[str, float] = {
     **{f"joint_{b}.0": 0.0 for b in (0, 4, 8)},
-    **{f"joint_{b + 1}.0": 1.2 for b in (0, 4, 8)},
-    **{f"joint_{b + 2}.0": 1.0 for b in (0, 4, 8)},
-    **{f"joint_{b + 3}.0": 0.8 for b in (0, 4, 8)},
-    "joint_12.0": 1.396, "joint_13.0": 0.8, "joint_14.0": 0.6, "joint_15.0": 0.6,
+    **{f"joint_{b + k}.0": 1.6 for b in (0, 4, 8) for k in (1, 2, 3)},
+    "joint_12.0": 1.396, "joint_13.0": 1.1, "joint_14.0": 1.4, "joint_15.0": 1.4,
 }
 
 
@@ -52,8 +53,10 @@ class ScriptedGrasp:
     """Gap (m) between the object's surface and the palm centre along the palm normal."""
     lift: float = 0.2
     squeeze: float = 1.0
-    """Gain on the finger errors once closing (1: plain tracking; larger gains squeeze harder,
-    which measured worse: the object pops out of this grasp)."""
+    """Gain on the finger errors once closing (1: plain tracking; the closed targets already lie
+    past the contact, see `CLOSED_FINGERS`)."""
+    close_speed: float = 1.0
+    """Largest finger action while closing (1: the full `DELTA_FINGER` per step)."""
     step: int = 0
 
     def __post_init__(self) -> None:
@@ -124,7 +127,10 @@ class ScriptedGrasp:
         gain = torch.ones(fa.NUM_DOF, device=u.device)
         if t >= a2:
             gain[6:] = self.squeeze  # saturate the finger drives near the closed targets: squeeze
-        return torch.clamp(gain * (target - qpos) / self.delta, -1.0, 1.0)
+        action = torch.clamp(gain * (target - qpos) / self.delta, -1.0, 1.0)
+        if t >= a2:
+            action[:, 6:] = action[:, 6:].clamp(-self.close_speed, self.close_speed)
+        return action
 
     @property
     def total_steps(self) -> int:

@@ -138,6 +138,57 @@ def test_scripted_grasp_lifts_without_tunnelling(category: str, oid: str) -> Non
     assert lifted >= 2, f"the object was lifted in only {lifted} of 4 placements"
 
 
+def test_scripted_grasp_holds_half_a_kilogram() -> None:
+    """Issue 3: a grasp holds a 0.5 kg object. The can's mass is overridden to 0.5 kg (five
+    times its own); the scripted top grasp lifts it 10 cm and holds it for 2 s, in two
+    placements."""
+    env = _make(object_mass=0.5)
+    try:
+        u = env.unwrapped
+        assert abs(float(u.obj._bodies[0].mass) - 0.5) < 1e-6
+        for yaw in (0.0, math.pi / 2):
+            env.reset(seed=0)
+            _place_lying(env, yaw=yaw)
+            z0 = float(u.object_position()[0, 2])
+            grasp = ScriptedGrasp(env)
+            for _ in range(grasp.total_steps):
+                env.step(grasp.act())
+            for t in range(40):  # 2 s at 20 Hz, the hand holding still
+                env.step(grasp.act())
+                obj, palm = u.object_position()[0], u.agent.palm_pose[0, :3]
+                assert float(obj[2]) - z0 > 0.1, f"yaw {yaw:.2f}: the object dropped {t / 20:.2f} s into the hold"
+                assert float(torch.linalg.norm(obj - palm)) < 0.12
+    finally:
+        env.close()
+
+
+def test_seeded_reset_is_history_independent() -> None:
+    """With `history_independent=True`, episode B (seed 5) after episode A (seed 3) in one env
+    gives bitwise the observations of episode B in a fresh env, under the same actions."""
+    def episode(env, seed: int, actions: list | None = None):
+        obs, _ = env.reset(seed=seed)
+        grasp, out, acts = ScriptedGrasp(env, carry=True), [obs["state"]], []
+        for t in range(70):  # past the grasp (contacts from step ~40)
+            a = grasp.act() if actions is None else actions[t]
+            obs, *_ = env.step(a)
+            acts.append(a)
+            out.append(obs["state"])
+        return torch.cat(out), acts, obs["object_pointcloud"]
+
+    fresh = _make(history_independent=True)
+    try:
+        ref, actions, ref_pc = episode(fresh, 5)
+    finally:
+        fresh.close()
+    used = _make(history_independent=True)
+    try:
+        episode(used, 3)
+        again, _, pc = episode(used, 5, actions)
+    finally:
+        used.close()
+    assert torch.equal(ref, again) and torch.equal(ref_pc, pc)
+
+
 def test_blow_up_fails_the_episode_and_the_env_goes_on(can_env) -> None:
     can_env.reset(seed=0)
     u = can_env.unwrapped
@@ -158,6 +209,8 @@ def test_bad_inputs_are_clear_errors() -> None:
         _make("can", "can-999")
     with pytest.raises(IladBenchError, match="obs mode"):
         _make(obs_mode="rgbd")
+    with pytest.raises(IladBenchError, match="object_mass"):
+        _make(object_mass=0.0)
     with pytest.raises(IladBenchError, match="obs mode"):
         make_vec_env("can", 1, object_ids=[CAN], obs_mode="rgb")
     with pytest.raises(IladBenchError, match="backend"):

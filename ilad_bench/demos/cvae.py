@@ -165,7 +165,7 @@ def train_cvae(data: GraspData, cfg: CVAEConfig, hand: HandModel, log=None) -> t
             opt.zero_grad()
             loss["total"].backward()
             opt.step()
-            total += float(loss["total"]) * len(b)
+            total += float(loss["total"].detach()) * len(b)
         history.append(total / len(perm))
         if log is not None:
             log(epoch, history[-1])
