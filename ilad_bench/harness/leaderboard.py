@@ -142,6 +142,8 @@ def write_readme(root: Path | None = None) -> Path:
             wall = sum(e["train_wall_s"] + e.get("eval_wall_s", 0.0) for e in runs)
             lines.append(f"| {d['label']} | {len(runs)} | {', '.join(map(str, trials))} | {wall / 3600:.2f} h | "
                          f"{', '.join(hosts)} | {', '.join(revs)} |")
+        notes = sorted({d["notes"] for _, d in files if d["profile"] == prof and d.get("notes")})
+        lines += [""] + [f"Note: {n}" for n in notes]
         lines.append("")
     path = root / "README.md"
     atomic_write_text(path, "\n".join(lines).rstrip() + "\n")
