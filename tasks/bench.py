@@ -16,6 +16,9 @@ One run at load 10 on 2 cores (best episode, steps/s): ManiSkill defaults 210; c
 (grasps fail more); Adroit 1807 steps/s at 100 Hz = 18.1 sim s/s, ours 18.4-21.4 sim s/s
 (1.0-1.2x). Overhead removed in the task code (per-step quantities shared by obs and reward,
 cheap quaternion rotations, direct PhysX drive targets on CPU) roughly halved the step time.
+`--grasp-rows` (06:49 UTC run, load 6): the squeezing closed targets and object friction 1.5/1.0
+554 steps/s vs 547 with the previous targets (no cost); `history_independent=True` keeps the
+stepping speed but a seeded reset takes ~290 ms (scene rebuild) instead of ~4 ms.
 """
 
 from __future__ import annotations
@@ -55,6 +58,9 @@ class BenchEnvConfig:
     sweep: bool = False
     """Also time each physics variant of SWEEP (and report whether the grasp held)."""
     skip_adroit: bool = False
+    grasp_rows: bool = False
+    """Also time `history_independent=True` (its reset time shows the scene rebuild), the
+    previous (non-squeezing) closed-hand targets, and a 0.5 kg object."""
     json_out: str | None = None
     """Also write the figures to this JSON file."""
 
@@ -70,13 +76,14 @@ class TaskTimer:
     """One relocate env (one object) timed episode by episode with the scripted grasp-and-carry."""
 
     def __init__(self, category: str, object_id: str, obs_mode: str = "state", physics: dict | None = None,
-                 max_steps: int | None = None):
+                 max_steps: int | None = None, env_kwargs: dict | None = None, grasp_kwargs: dict | None = None):
         import gymnasium as gym
 
         import ilad_bench.tasks  # noqa: F401
         from ilad_bench.tasks.relocate import CATEGORY_ENV_IDS
 
-        kw: dict[str, Any] = dict(object_ids=[object_id], obs_mode=obs_mode, physics=physics or {})
+        kw: dict[str, Any] = dict(object_ids=[object_id], obs_mode=obs_mode, physics=physics or {}, **(env_kwargs or {}))
+        self.grasp_kwargs = dict(grasp_kwargs or {})
         if obs_mode != "pointcloud":
             kw["render_backend"] = "none"
         self.env = gym.make(CATEGORY_ENV_IDS[category], **kw)
@@ -84,14 +91,17 @@ class TaskTimer:
         self.n = int(self.env.get_wrapper_attr("_max_episode_steps")) if max_steps is None else max_steps
         self.times: list[float] = []
         self.lifted: list[int] = []
+        self.reset_times: list[float] = []
 
     def episode(self, seed: int) -> None:
         """Time one episode; record whether the object ended lifted (> 5 cm)."""
         from ilad_bench.tasks.scripted import ScriptedGrasp
 
+        t0 = time.perf_counter()
         self.env.reset(seed=seed)
+        self.reset_times.append(time.perf_counter() - t0)
         z0 = float(self.u.object_position()[0, 2])
-        grasp = ScriptedGrasp(self.env, carry=True)
+        grasp = ScriptedGrasp(self.env, carry=True, **self.grasp_kwargs)
         t0 = time.perf_counter()
         for _ in range(self.n):
             self.env.step(grasp.act())
@@ -106,7 +116,8 @@ class TaskTimer:
         med = self.n / statistics.median(self.times)
         dt = 1.0 / self.u.control_freq
         return dict(steps_per_s=best, median_steps_per_s=med, sim_s_per_s=best * dt,
-                    lifted=sum(self.lifted) / len(self.lifted), control_hz=1.0 / dt)
+                    lifted=sum(self.lifted) / len(self.lifted), control_hz=1.0 / dt,
+                    reset_ms=1e3 * statistics.median(self.reset_times))
 
     def close(self) -> None:
         self.env.close()
@@ -152,6 +163,14 @@ def main(argv: list[str]) -> int:
     rows: dict[str, dict[str, float]] = {}
     print(f"machine: {_load()} (before)")
     timers = {"ours, state obs": TaskTimer(cfg.category, cfg.object_id)}
+    if cfg.grasp_rows:
+        from ilad_bench.tasks.scripted import PREVIOUS_CLOSED_FINGERS
+
+        timers["ours, history_independent (rebuild per seeded reset)"] = TaskTimer(
+            cfg.category, cfg.object_id, env_kwargs=dict(history_independent=True))
+        timers["grasp: previous closed targets (no squeeze)"] = TaskTimer(
+            cfg.category, cfg.object_id, grasp_kwargs=dict(closed_fingers=PREVIOUS_CLOSED_FINGERS))
+        timers["ours, object mass 0.5 kg"] = TaskTimer(cfg.category, cfg.object_id, env_kwargs=dict(object_mass=0.5))
     if cfg.sweep:
         for name, phys in SWEEP.items():
             timers[f"physics: {name}"] = TaskTimer(cfg.category, cfg.object_id, physics=phys)
@@ -179,12 +198,13 @@ def main(argv: list[str]) -> int:
     ref = rows.get("MuJoCo AdroitHandRelocate-v1")
     print(f"machine: {_load()} (after)")
     print("steps/s: best episode (median in brackets); sim s/s from the best; lifted: episodes ending with the object up")
-    print(f"{'row':<46}{'Hz':>5}{'steps/s':>16}{'sim s/s':>9}{'vs Adroit':>10}{'lifted':>8}")
+    print(f"{'row':<56}{'Hz':>5}{'steps/s':>16}{'sim s/s':>9}{'vs Adroit':>10}{'lifted':>8}{'reset ms':>10}")
     for name, r in rows.items():
         ratio = f"{r['sim_s_per_s'] / ref['sim_s_per_s']:.2f}x" if ref else "-"
         lifted = f"{r['lifted']:.2f}" if "lifted" in r else "-"
         med = f"({r['median_steps_per_s']:.0f})" if "median_steps_per_s" in r else ""
-        print(f"{name:<46}{r['control_hz']:>5.0f}{r['steps_per_s']:>8.0f}{med:>8}{r['sim_s_per_s']:>9.1f}{ratio:>10}{lifted:>8}")
+        reset = f"{r['reset_ms']:.1f}" if "reset_ms" in r else "-"
+        print(f"{name:<56}{r['control_hz']:>5.0f}{r['steps_per_s']:>8.0f}{med:>8}{r['sim_s_per_s']:>9.1f}{ratio:>10}{lifted:>8}{reset:>10}")
     if cfg.json_out:
         from ilad_bench import io
 

@@ -39,9 +39,9 @@ class PhysicsSettings:
     enable_pcm: bool = True
     """Persistent contact manifolds (needed for stable resting of convex hulls)."""
     enhanced_determinism: bool = False
-    """PhysX enhanced determinism (`SceneConfig.enable_enhanced_determinism`): the result of a
-    step no longer depends on the order in which contact pairs were found, i.e. on the scene's
-    history. Not needed for history independence here (see docs/tasks.md, "Determinism")."""
+    """PhysX enhanced determinism (`SceneConfig.enable_enhanced_determinism`). Measured: it does
+    not make a used scene behave like a fresh one (the task's `history_independent` rebuilds
+    the scene instead, see docs/tasks.md "Determinism")."""
 
     def sim_config(self) -> dict[str, Any]:
         """These settings as ManiSkill's `sim_config` dict."""

@@ -21,23 +21,22 @@ from ilad_bench.tasks.agents import floating_allegro as fa
 
 #: Palm centre relative to the base joints' origin at zero base rotation (chain frame).
 _PALM_FROM_BASE = (-0.035, 0.0, -0.03)
-#: Closed-hand finger targets by joint name (rad), first stage ("wrap"): fingers flexed, thumb
-#: opposed; the hand cages the object without pressing (a light object is not flicked away).
+#: Closed-hand finger targets by joint name (rad): flexion joints at their upper limits (1.6 rad),
+#: thumb curled to oppose the fingers. They lie past the contact on purpose: the joint PDs then
+#: press with up to their force limit. The earlier targets (1.2/1.0/0.8, thumb 0.8/0.6/0.6) were
+#: reached without squeezing and let a 0.5 kg can slip (docs/tasks.md, "Grasp strength").
 CLOSED_FINGERS: dict[str, float] = {
+    **{f"joint_{b}.0": 0.0 for b in (0, 4, 8)},
+    **{f"joint_{b + k}.0": 1.6 for b in (0, 4, 8) for k in (1, 2, 3)},
+    "joint_12.0": 1.396, "joint_13.0": 1.1, "joint_14.0": 1.4, "joint_15.0": 1.4,
+}
+#: The closed targets before the 0.5 kg work (reached without squeezing), kept for the benchmark.
+PREVIOUS_CLOSED_FINGERS: dict[str, float] = {
     **{f"joint_{b}.0": 0.0 for b in (0, 4, 8)},
     **{f"joint_{b + 1}.0": 1.2 for b in (0, 4, 8)},
     **{f"joint_{b + 2}.0": 1.0 for b in (0, 4, 8)},
     **{f"joint_{b + 3}.0": 0.8 for b in (0, 4, 8)},
     "joint_12.0": 1.396, "joint_13.0": 0.8, "joint_14.0": 0.6, "joint_15.0": 0.6,
-}
-#: Second stage ("squeeze"): flexion joints at their upper limits (1.6 rad), thumb curled. These
-#: targets lie past the contact on purpose: the joint PDs then press with up to their force
-#: limit. A grasp that only reaches its targets does not squeeze and lets 0.5 kg slip (measured,
-#: docs/tasks.md "Grasp strength").
-SQUEEZE_FINGERS: dict[str, float] = {
-    **{f"joint_{b}.0": 0.0 for b in (0, 4, 8)},
-    **{f"joint_{b + k}.0": 1.6 for b in (0, 4, 8) for k in (1, 2, 3)},
-    "joint_12.0": 1.396, "joint_13.0": 1.1, "joint_14.0": 1.4, "joint_15.0": 1.4,
 }
 
 
@@ -62,11 +61,10 @@ class ScriptedGrasp:
     """Gap (m) between the object's surface and the palm centre along the palm normal."""
     lift: float = 0.2
     squeeze: float = 1.0
-    """Gain on the finger errors once closing (1: plain tracking; the squeeze targets already
-    lie past the contact, see `SQUEEZE_FINGERS`)."""
-    full_squeeze_mass: float = 0.5
-    """Grip scaled to the object's weight: the closed targets go from `CLOSED_FINGERS` (mass 0)
-    to `SQUEEZE_FINGERS` (this mass in kg and above). A full squeeze flicks light objects out."""
+    """Gain on the finger errors once closing (1: plain tracking; the closed targets already
+    lie past the contact, see `CLOSED_FINGERS`)."""
+    closed_fingers: dict[str, float] | None = None
+    """Override of `CLOSED_FINGERS` (by joint name), e.g. for the benchmark's comparison rows."""
     step: int = 0
 
     def __post_init__(self) -> None:
@@ -74,8 +72,8 @@ class ScriptedGrasp:
         self.u = u
         dev = u.device
         names = list(fa.JOINT_NAMES)
-        self.closed = torch.tensor([CLOSED_FINGERS.get(n, 0.0) for n in names[6:]], device=dev)
-        self.squeezed = torch.tensor([SQUEEZE_FINGERS.get(n, 0.0) for n in names[6:]], device=dev)
+        closed = CLOSED_FINGERS if self.closed_fingers is None else self.closed_fingers
+        self.closed = torch.tensor([closed.get(n, 0.0) for n in names[6:]], device=dev)
         self.open = u.initial_hand_qpos()[0, 6:].to(dev)
         self.delta = torch.tensor([fa.DELTA_TRANSLATION] * 3 + [fa.DELTA_ROTATION] * 3 + [fa.DELTA_FINGER] * 16, device=dev)
         self.root = u.agent.robot.pose.p[0].to(dev)
@@ -111,10 +109,7 @@ class ScriptedGrasp:
         normal = torch.einsum("bij,j->bi", rot, torch.tensor([0.0, 0.0, -1.0], device=dev))
         pre = palm - self.retreat * normal
         palm_off = torch.einsum("bij,j->bi", rot, torch.tensor(_PALM_FROM_BASE, device=dev))
-        mass = torch.as_tensor([float(u.object_mass or a.mass_kg) for a in u.assets], device=dev)[u.asset_idx]
-        grip = torch.clamp(mass / self.full_squeeze_mass, 0.0, 1.0)[:, None]
-        fingers = self.closed + grip * (self.squeezed - self.closed)
-        return dict(obj=obj, euler=euler, palm=palm, pre=pre, palm_off=palm_off, fingers=fingers)
+        return dict(obj=obj, euler=euler, palm=palm, pre=pre, palm_off=palm_off)
 
     def act(self) -> torch.Tensor:
         """The next (B, 22) normalized action."""
@@ -131,7 +126,7 @@ class ScriptedGrasp:
         fingers = self.open.expand(b, -1)
         palm = p["pre"] if t < a1 else p["palm"].clone()
         if t >= a2:
-            fingers = p["fingers"]
+            fingers = self.closed.expand(b, -1)
         if t >= a3:
             palm = palm + torch.tensor([0.0, 0.0, self.lift], device=u.device)
             if self.carry:
