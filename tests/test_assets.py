@@ -197,9 +197,9 @@ def test_cache_hit_invalidation_and_corruption(tmp_path, monkeypatch) -> None:
 
 def test_load_objects_errors_and_no_build(tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("ILAD_BENCH_CACHE", str(tmp_path / "cache"))
-    with pytest.raises(IladBenchError, match="known categorys?: bottle, camera, can, mug, remote"):
+    with pytest.raises(IladBenchError, match="known categories: bottle, camera, can, mug, remote"):
         assets.load_objects("teapot")
-    with pytest.raises(IladBenchError, match="known categorys?:"):
+    with pytest.raises(IladBenchError, match="known categories:"):
         assets.object_ids("teapot")
     with pytest.raises(IladBenchError, match="unknown object id.*remote-999.*remote-000"):
         assets.load_objects("remote", object_ids=["remote-999"])

@@ -136,7 +136,7 @@ def test_bad_meshes_are_rejected_with_the_reason(cache: Path, tmp_path: Path) ->
     bad_fmt.write_text("1 2 3\n")
     with pytest.raises(IladBenchError, match="unsupported mesh format"):
         import_mesh(bad_fmt, "mug")
-    with pytest.raises(IladBenchError, match="known categorys?: bottle, camera, can, mug, remote"):
+    with pytest.raises(IladBenchError, match="known categories: bottle, camera, can, mug, remote"):
         import_mesh(flat, "teapot")
     assert assets.object_ids("mug", "all", "import") == [], "nothing registered by failed imports"
 
@@ -188,7 +188,7 @@ def test_cli_import_list_preview(cache: Path, tmp_path: Path, capsys: pytest.Cap
     png = tmp_path / "sheet.png"
     assert assets_cli.main(["preview", "--category", "remote", "--source", "import", "--out", str(png)]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
-    with pytest.raises(IladBenchError, match="known categorys?:"):
+    with pytest.raises(IladBenchError, match="known categories:"):
         assets_cli.main(["list", "--category", "teapot"])
     with pytest.raises(IladBenchError, match="no remote objects"):
         assets_cli.main(["preview", "--category", "remote", "--source", "shapenet", "--out", str(png)])
@@ -200,5 +200,5 @@ def test_cli_build_reports_and_counts(cache: Path, capsys: pytest.CaptureFixture
     assert len(list(cache.glob("remote/*/object.json"))) == 1
     assert assets_cli.main(["build", "--category", "remote", "--split", "test", "--limit", "1"]) == 0
     assert "0 (re)built, 1 from cache" in capsys.readouterr().out
-    with pytest.raises(IladBenchError, match="known categorys?:"):
+    with pytest.raises(IladBenchError, match="known categories:"):
         assets_cli.main(["build", "--category", "teapot"])

@@ -140,7 +140,7 @@ def test_resume_after_kill_gives_the_uninterrupted_result(tmp_path: Path) -> Non
 
 
 def test_unknown_method_or_category_lists_what_exists(tmp_path: Path) -> None:
-    with pytest.raises(IladBenchError, match="known categorys: bottle, camera, can, mug, remote"):
+    with pytest.raises(IladBenchError, match="known categories: bottle, camera, can, mug, remote"):
         run_cmd.main(["--method", "test_harness_toy:METHOD", "--category", "cup", "--out", str(tmp_path)])
     with pytest.raises(IladBenchError, match="ilad"):
         run_cmd.main(["--method", "no_such_method", "--category", "bottle", "--out", str(tmp_path)])

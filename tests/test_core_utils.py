@@ -1,0 +1,41 @@
+"""ilad_bench.io and ilad_bench.errors."""
+
+from __future__ import annotations
+
+import json
+import stat
+
+import pytest
+
+from ilad_bench import io
+from ilad_bench.errors import plural, unknown_choice
+
+
+def test_atomic_write_json_replaces_whole_file(tmp_path) -> None:
+    p = tmp_path / "sub" / "r.json"
+    io.atomic_write_json(p, {"b": 1, "a": [1, 2]})
+    assert json.loads(p.read_text()) == {"a": [1, 2], "b": 1}
+    assert stat.S_IMODE(p.stat().st_mode) == 0o644
+    assert [f.name for f in p.parent.iterdir()] == ["r.json"]  # no temporary left behind
+
+
+def test_atomic_path_leaves_nothing_on_failure(tmp_path) -> None:
+    p = tmp_path / "x.bin"
+    p.write_bytes(b"old")
+    with pytest.raises(RuntimeError):
+        with io.atomic_path(p) as tmp:
+            tmp.write_bytes(b"half")
+            raise RuntimeError("killed")
+    assert p.read_bytes() == b"old"
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["x.bin"]
+
+
+def test_hash_json_is_key_order_independent() -> None:
+    assert io.hash_json({"a": 1, "b": 2}) == io.hash_json({"b": 2, "a": 1})
+    assert io.hash_json({"a": 1}) != io.hash_json({"a": 2})
+
+
+def test_unknown_choice_lists_known_with_plural() -> None:
+    err = unknown_choice("category", "chair", ["mug", "can"])
+    assert str(err) == "unknown category 'chair'; known categories: can, mug"
+    assert plural("method") == "methods" and plural("key") == "keys"
