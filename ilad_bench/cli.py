@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib
 import sys
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from ilad_bench.errors import IladBenchError
 
@@ -57,6 +57,19 @@ def dispatch(prog: str, commands: dict[str, tuple[str, str]], argv: Sequence[str
     fn = resolve(commands[name][0])
     result = fn(argv[1:])
     return int(result or 0)
+
+
+def run_subcommand(prog: str, subcommands: dict[str, tuple[type, Callable[[Any], int]]], argv: Sequence[str], doc: str | None = None) -> int:
+    """Parse `prog SUBCOMMAND ...` with tyro, one config dataclass per subcommand, and call the
+    subcommand's function with the parsed config. `subcommands` maps a name to (config class,
+    function)."""
+    import tyro
+
+    cfg = tyro.extras.subcommand_cli_from_dict({k: v[0] for k, v in subcommands.items()}, prog=prog, description=doc, args=list(argv))
+    for cls, fn in subcommands.values():
+        if isinstance(cfg, cls):
+            return int(fn(cfg) or 0)
+    raise IladBenchError(f"unhandled subcommand {type(cfg).__name__} of {prog}")  # pragma: no cover
 
 
 def main(argv: Sequence[str] | None = None) -> int:

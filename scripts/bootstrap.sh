@@ -62,7 +62,7 @@ pipq() {
 pipq install --upgrade pip wheel setuptools
 # Pin torch first so pip takes the CPU wheel (an unpinned torch pulls a CUDA build of several GB).
 pipq install "torch==2.13.0"
-pipq install -e ".[test]"
+pipq install -e ".[test,bench]"
 ensure_vulkan
 printf '%s' "$want" > "$stamp.tmp" && mv "$stamp.tmp" "$stamp"
 log "ready"

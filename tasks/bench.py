@@ -24,7 +24,6 @@ stepping speed but a seeded reset takes ~290 ms (scene rebuild) instead of ~4 ms
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import time
 from typing import Any

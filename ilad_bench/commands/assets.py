@@ -13,6 +13,7 @@ from typing import Annotated, Literal
 
 import tyro
 
+from ilad_bench.cli import run_subcommand
 from ilad_bench.assets.categories import CATEGORIES, check_category
 from ilad_bench.errors import IladBenchError
 
@@ -202,9 +203,4 @@ SUBCOMMANDS = {
 
 def main(argv: list[str]) -> int:
     """Parse `ilad-bench assets SUBCOMMAND ...` and run it."""
-    cfg = tyro.extras.subcommand_cli_from_dict({k: v[0] for k, v in SUBCOMMANDS.items()}, prog="ilad-bench assets",
-                                               description=__doc__, args=argv)
-    for cls, fn in SUBCOMMANDS.values():
-        if isinstance(cfg, cls):
-            return fn(cfg)
-    raise IladBenchError(f"unhandled assets subcommand {type(cfg).__name__}")  # pragma: no cover
+    return run_subcommand("ilad-bench assets", SUBCOMMANDS, argv, doc=__doc__)

@@ -13,6 +13,7 @@ from typing import Annotated, Literal
 import numpy as np
 import tyro
 
+from ilad_bench.cli import run_subcommand
 from ilad_bench.errors import IladBenchError
 
 
@@ -161,9 +162,4 @@ SUBCOMMANDS = {
 
 def main(argv: list[str]) -> int:
     """Parse `ilad-bench demos SUBCOMMAND ...` and run it."""
-    cfg = tyro.extras.subcommand_cli_from_dict({k: v[0] for k, v in SUBCOMMANDS.items()}, prog="ilad-bench demos",
-                                               description=__doc__, args=argv)
-    for cls, fn in SUBCOMMANDS.values():
-        if isinstance(cfg, cls):
-            return fn(cfg)
-    raise IladBenchError(f"unhandled demos subcommand {type(cfg).__name__}")  # pragma: no cover
+    return run_subcommand("ilad-bench demos", SUBCOMMANDS, argv, doc=__doc__)

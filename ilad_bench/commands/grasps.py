@@ -10,8 +10,8 @@ import time
 from typing import Literal
 
 import numpy as np
-import tyro
 
+from ilad_bench.cli import run_subcommand
 from ilad_bench.errors import IladBenchError
 
 
@@ -200,9 +200,4 @@ SUBCOMMANDS = {
 
 def main(argv: list[str]) -> int:
     """Parse `ilad-bench grasps SUBCOMMAND ...` and run it."""
-    cfg = tyro.extras.subcommand_cli_from_dict({k: v[0] for k, v in SUBCOMMANDS.items()}, prog="ilad-bench grasps",
-                                               description=__doc__, args=argv)
-    for cls, fn in SUBCOMMANDS.values():
-        if isinstance(cfg, cls):
-            return fn(cfg)
-    raise IladBenchError(f"unhandled grasps subcommand {type(cfg).__name__}")  # pragma: no cover
+    return run_subcommand("ilad-bench grasps", SUBCOMMANDS, argv, doc=__doc__)
