@@ -113,7 +113,13 @@ class DemoSpec:
 
     def config(self) -> dict[str, Any]:
         """Everything that determines the demos (hashed into the folder name)."""
-        return {"spec": dataclasses.asdict(self), "profile": dataclasses.asdict(get_profile(self.profile)), "object_ids": self.object_ids(), "v": 1}
+        from ilad_bench.tasks.objects import OBJECT_FRICTION, PhysicsSettings
+
+        # The task's physics is part of the key: demos simulated under other contact settings or
+        # friction do not replay in today's task (v2: object friction 1.5/1.0 came in).
+        physics = {"settings": PhysicsSettings().settle_key(), "object_friction": list(OBJECT_FRICTION)}
+        return {"spec": dataclasses.asdict(self), "profile": dataclasses.asdict(get_profile(self.profile)),
+                "object_ids": self.object_ids(), "physics": physics, "v": 2}
 
     def object_ids(self) -> list[str]:
         """The objects demos are made on."""
