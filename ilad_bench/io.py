@@ -15,10 +15,12 @@ from typing import Any, Iterator
 
 @contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; on success it is fsynced and renamed onto `path`."""
+    """Yield a temporary path beside `path`; on success it is fsynced and renamed onto `path`.
+    The temporary name ends with `path`'s own extension, so writers that pick a format from the
+    file name (imageio, ffmpeg, trimesh) write the right one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -55,6 +57,14 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
     buf = io.BytesIO()
     torch.save(obj, buf)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def atomic_write_video(path: str | os.PathLike, frames: "list[Any]", fps: float) -> None:
+    """Write RGB `frames` (H, W, 3 uint8 arrays) as a video (format from the extension) atomically."""
+    import imageio.v2 as imageio
+
+    with atomic_path(path) as tmp:
+        imageio.mimwrite(str(tmp), frames, fps=fps)
 
 
 def _json_default(o: Any) -> Any:

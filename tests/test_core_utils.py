@@ -39,3 +39,14 @@ def test_unknown_choice_lists_known_with_plural() -> None:
     err = unknown_choice("category", "chair", ["mug", "can"])
     assert str(err) == "unknown category 'chair'; known categories: can, mug"
     assert plural("method") == "methods" and plural("key") == "keys"
+
+
+def test_atomic_write_video_keeps_format_and_leaves_no_temporary(tmp_path) -> None:
+    import imageio.v2 as imageio
+    import numpy as np
+
+    frames = [np.full((16, 16, 3), 40 * i, dtype=np.uint8) for i in range(5)]
+    out = tmp_path / "clip.mp4"
+    io.atomic_write_video(out, frames, fps=10)
+    assert len(imageio.mimread(out)) == 5
+    assert [f.name for f in tmp_path.iterdir()] == ["clip.mp4"]

@@ -21,7 +21,7 @@ from ilad_bench.assets.processing import up_rotation
 from ilad_bench.assets.splits import read_manifest
 from ilad_bench.assets.store import ObjectAsset, Recipe, build_many, build_object, register_import
 from ilad_bench.errors import IladBenchError
-from ilad_bench.io import sha256_file
+from ilad_bench.io import atomic_path, sha256_file
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
 
@@ -92,10 +92,8 @@ def _store_source(src: Path) -> tuple[str, str]:
     rel = f"sources/{digest[:20]}{src.suffix.lower()}"
     dst = paths.cache_dir() / rel
     if not dst.exists():
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dst.with_name(dst.name + ".tmp")
-        shutil.copyfile(src, tmp)
-        tmp.replace(dst)
+        with atomic_path(dst) as tmp:
+            shutil.copyfile(src, tmp)
     return rel, digest
 
 

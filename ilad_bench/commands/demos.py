@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
@@ -120,7 +118,7 @@ def run_info(cfg: Info) -> int:
 def run_render(cfg: Render) -> int:
     """`demos render`."""
     import h5py
-    import imageio.v2 as imageio
+    from ilad_bench.io import atomic_write_video
     import torch
 
     from ilad_bench.demos import load_dataset
@@ -144,11 +142,7 @@ def run_render(cfg: Render) -> int:
                 env.step(torch.as_tensor(a)[None])
                 frames.append(np.asarray(env.render()[0].cpu()))
     env.close()
-    out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.partial{out.suffix or '.mp4'}")  # ffmpeg picks the format from the suffix
-    imageio.mimwrite(str(tmp), frames, fps=cfg.fps)
-    os.replace(tmp, out)
+    atomic_write_video(cfg.out, frames, fps=cfg.fps)
     print(cfg.out)
     return 0
 

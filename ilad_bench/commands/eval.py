@@ -125,7 +125,7 @@ def _video(cfg: EvalConfig, prof: dict, mcfg: Any, job: Any, agent: Any, seed_ba
     if not ok:
         raise IladBenchError(f"--video needs a Vulkan render device, and there is none ({detail}); "
                              "see `ilad-bench doctor` for the fix, or leave out --video")
-    import imageio.v2 as imageio
+    from ilad_bench.io import atomic_write_video
 
     tasks = make_tasks(prof, mcfg, job.category, env_kwargs={"render_mode": "rgb_array", "render_backend": "cpu"})
     env = _RecordingEnv(tasks[cfg.split].make(1, split=cfg.split, seed=int(prof["harness"]["eval_seed"])))
@@ -135,6 +135,5 @@ def _video(cfg: EvalConfig, prof: dict, mcfg: Any, job: Any, agent: Any, seed_ba
         env.close()
     if not env.frames:
         raise IladBenchError("the environment rendered no frames")
-    cfg.video.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(str(cfg.video), env.frames, fps=20)
+    atomic_write_video(cfg.video, env.frames, fps=20)
     print(f"wrote {cfg.video} ({len(env.frames)} frames)", file=sys.stderr)

@@ -116,20 +116,8 @@ def render_rollout(cfg: RenderConfig) -> Path:
         strip = np.concatenate([frames[i] for i in idx], axis=1)
         with io.atomic_path(cfg.out) as tmp:
             imageio.imwrite(tmp, strip, format="png")
-    else:  # ffmpeg picks its container by file extension: write beside the target, then rename
-        import os
-        import tempfile
-
-        cfg.out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{cfg.out.stem}.", suffix=cfg.out.suffix, dir=cfg.out.parent)
-        os.close(fd)
-        try:
-            imageio.mimwrite(tmp, frames, format="FFMPEG", fps=20)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, cfg.out)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+    else:
+        io.atomic_write_video(cfg.out, frames, fps=20)
     return cfg.out
 
 
