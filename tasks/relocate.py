@@ -77,6 +77,9 @@ GOAL_HIGH = (0.10, 0.15, 0.25)
 OBJECT_XY_RANGE = 0.10
 #: Success radius (m): final object position within this distance of the goal.
 SUCCESS_DISTANCE = 0.10
+#: The authors' "lifted" condition: the object's centre at least this far above its resting height
+#: while the hand touches it (it gates the reward's goal terms; `evaluate()` reports it as `lifted`).
+LIFT_THRESHOLD = 0.015
 #: Root pose of the floating hand: with zero base joints the palm centre is at (0, 0, 0.25).
 HAND_ROOT_POSITION = (0.035, 0.0, 0.28)
 #: Table top half extents (m) and thickness; the floor lies `TABLE_HEIGHT` below the top.
@@ -410,7 +413,7 @@ class ILADRelocateEnv(BaseEnv):
         return torch.zeros(1, dtype=torch.bool, device=self.device)
 
     def evaluate(self) -> dict[str, torch.Tensor]:
-        """success, fail, the object-goal distance, hand-object contact, and the poses the
+        """success, fail, lifted (the authors' condition), the object-goal distance, hand-object contact, and the poses the
         observation and reward reuse this step (`object_pose`, `palm_pose`, `qpos`, `qvel`)."""
         obj_pose = self.object_pose()
         obj_pos = obj_pose[:, :3]
@@ -423,8 +426,10 @@ class ILADRelocateEnv(BaseEnv):
         exploding |= qvel.abs().amax(1) > MAX_JOINT_SPEED
         fail = ~finite | exploding
         success = (dist < SUCCESS_DISTANCE) & ~fail
-        return dict(success=success, fail=fail, obj_to_goal_dist=torch.nan_to_num(dist, nan=1e3),
-                    touching=self.hand_object_contact(), object_pose=obj_pose, palm_pose=self.agent.palm_pose,
+        touching = self.hand_object_contact()
+        lifted = touching & (obj_pos[:, 2] - self.rest_com_height > LIFT_THRESHOLD) & ~fail
+        return dict(success=success, fail=fail, lifted=lifted, obj_to_goal_dist=torch.nan_to_num(dist, nan=1e3),
+                    touching=touching, object_pose=obj_pose, palm_pose=self.agent.palm_pose,
                     qpos=qpos, qvel=qvel)
 
     def step(self, action: Any):
@@ -474,7 +479,7 @@ class ILADRelocateEnv(BaseEnv):
         # lift = max(min(obj_z, goal_z) - h/2, 0), h/2 = the object's resting centre-of-mass height
         lift = torch.clamp(torch.minimum(obj[:, 2], goal[:, 2]) - self.rest_com_height, min=0.0)
         reward = reward + touching * (0.1 + 50.0 * lift)
-        lifted = touching * (lift > 0.015).float()
+        lifted = info["lifted"].float()  # touching and lift > LIFT_THRESHOLD
         d = torch.linalg.norm(obj - goal, dim=1)
         reward = reward + lifted * (2.0 - 0.5 * torch.linalg.norm(palm - goal, dim=1) - 1.5 * d)
         reward = reward + lifted * (d < SUCCESS_DISTANCE).float() / (d + 0.01)

@@ -16,6 +16,7 @@ import time
 from typing import Any
 
 import numpy as np
+import pytest
 import torch
 
 from ilad_bench.api import MethodContext, MethodSpec
@@ -168,6 +169,31 @@ def test_evaluate_counts_success_at_end_and_once() -> None:
     assert good["return"] > still["return"]
     drift = evaluate(ToyAgent(2.0, np.array([0.6, 0.0])), ToyVecEnv(3, "train", 0), 9, seed_base=7)
     assert all(t["success_once"] or not t["success_at_end"] for t in drift["per_trial"])
+
+
+class LiftingToyVecEnv(ToyVecEnv):
+    """The toy task with the relocate task's graded info: `lifted` (x > 0) and the goal distance."""
+
+    def step(self, action: Any) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+        obs, reward, term, trunc, info = super().step(action)
+        info.update(lifted=self.pos[:, 0] > 0, obj_to_goal_dist=(self.goal - self.pos).norm(dim=1))
+        return obs, reward, term, trunc, info
+
+
+def test_evaluate_reports_lifted_and_goal_distance_at_the_end() -> None:
+    from ilad_bench.harness.evaluate import evaluate
+
+    assert evaluate(ToyAgent(0.0, np.zeros(2)), ToyVecEnv(2, "train", 0), 2, seed_base=3)["lifted_at_end"] is None
+    env = LiftingToyVecEnv(2, "train", 0)
+    # a constant push +x (0.05 per step, 15 steps) ends every trial at x = x0 + 0.75 > 0: lifted
+    right = evaluate(ToyAgent(0.0, np.array([1.0, 0.0])), env, 4, seed_base=3)
+    left = evaluate(ToyAgent(0.0, np.array([-1.0, 0.0])), env, 4, seed_base=3)
+    assert right["lifted_at_end"] == 1.0 and left["lifted_at_end"] == 0.0
+    assert all(t["lifted_at_end"] for t in right["per_trial"])
+    env.reset(seed=3)
+    goal, start = env.goal[0].clone(), env.pos[0].clone()
+    end = start + torch.tensor([0.75, 0.0])
+    assert right["per_trial"][0]["goal_dist_at_end"] == pytest.approx(float((goal - end).norm()), abs=1e-5)
 
 
 def test_evaluate_is_fixed_by_seed_base() -> None:

@@ -14,7 +14,7 @@ from ilad_bench.io import atomic_write_json, read_json
 
 
 def _write(root: Path, method: str, variant: str, label: str, cat: str, seed: int, s_end: float, s_once: float,
-           profile: str = "quick") -> Path:
+           profile: str = "quick", lifted: float | None = None) -> Path:
     rd = root / (method + ("-" + variant.replace(" ", "") if variant else "")) / cat / f"seed{seed}"
     atomic_write_json(rd / "config.json", {"method": method, "label": label, "category": cat, "seed": seed})
     atomic_write_json(rd / "provenance.json", {
@@ -23,7 +23,7 @@ def _write(root: Path, method: str, variant: str, label: str, cat: str, seed: in
     atomic_write_json(rd / "eval_test.json", {
         "method": method, "variant": variant, "label": label, "category": cat, "seed": seed, "profile": profile,
         "success_at_end": s_end, "success_once": s_once, "trials": 100, "iteration": 10, "train_wall_s": 60.0,
-        "eval_wall_s": 5.0, "config_hash": "a" * 64})
+        "eval_wall_s": 5.0, "config_hash": "a" * 64, **({} if lifted is None else {"lifted_at_end": lifted})})
     return rd
 
 
@@ -130,3 +130,18 @@ def test_leaderboard_add_validate_and_readme(runs: Path, tmp_path: Path) -> None
     atomic_write_json(leaderboard.file_for("dapg_pc", "", "quick", board), data)
     with pytest.raises(Exception, match="success_at_end"):
         leaderboard.load_all(board)
+
+
+def test_lifted_metric_is_missing_for_results_without_it(tmp_path: Path) -> None:
+    _write(tmp_path, "rl", "", "RL", "bottle", 0, 0.0, 0.0, lifted=0.25)
+    _write(tmp_path, "rl", "", "RL", "bottle", 1, 0.0, 0.0, lifted=0.75)
+    _write(tmp_path, "rl", "", "RL", "bottle", 2, 0.0, 0.0)  # an older result: no lifted_at_end
+    _write(tmp_path, "dapg_pc", "", "DAPG+PC", "bottle", 0, 0.0, 0.0)
+    found, _ = results.collect(tmp_path)
+    t = tables.build(found, metric="lifted_at_end", reps=100)
+    c = t.cells[("RL", "bottle")]
+    assert (c.n, c.mean) == (2, pytest.approx(0.5)) and c.paper is None
+    assert t.cells[("DAPG+PC", "bottle")].n == 0  # missing, never zero
+    assert tables.build(found, reps=100).cells[("RL", "bottle")].n == 3  # the headline has all three
+    with pytest.raises(Exception, match="lifted_at_end"):
+        tables.build(found, metric="lifted", reps=100)

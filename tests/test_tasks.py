@@ -74,7 +74,7 @@ def test_reward_at_reset_is_the_distance_term(can_env) -> None:
     can_env.reset(seed=3)
     obs, reward, terminated, truncated, info = can_env.step(torch.zeros(1, 22))
     u = can_env.unwrapped
-    assert not bool(info["touching"])
+    assert not bool(info["touching"]) and not bool(info["lifted"])
     expected = -0.1 * torch.linalg.norm(u.agent.palm_pose[0, :3] - u.object_position()[0])
     # gym.make's default reward mode is ManiSkill's normalized dense reward
     assert torch.allclose(reward[0] * MAX_DENSE_REWARD, expected, atol=1e-4)
@@ -130,11 +130,14 @@ def test_scripted_grasp_lifts_without_tunnelling(category: str, oid: str) -> Non
             grasp = ScriptedGrasp(env)
             lowest = z0
             for _ in range(grasp.total_steps + 10):
-                env.step(grasp.act())
+                info = env.step(grasp.act())[-1]
                 lowest = min(lowest, float(u.object_position()[0, 2]))
             obj, palm = u.object_position()[0], u.agent.palm_pose[0, :3]
             assert lowest > z0 - 5e-3, "the object sank into the table"
-            lifted += int(float(obj[2]) - z0 > 0.1 and float(torch.linalg.norm(obj - palm)) < 0.12)
+            held = float(obj[2]) - z0 > 0.1 and float(torch.linalg.norm(obj - palm)) < 0.12
+            lifted += int(held)
+            if held:  # the task's graded `lifted` flag agrees (10 cm up, in the hand)
+                assert bool(info["lifted"][0])
     finally:
         env.close()
     need = 1 if category == "can" else 3

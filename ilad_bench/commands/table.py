@@ -25,8 +25,9 @@ class TableConfig:
     """Which table: main (Tab. 1), ablation (Tab. 2), demo-quality (Tab. 3), t-sweep (supplementary)."""
     format: Literal["markdown", "latex", "csv"] = "markdown"
     """Output format."""
-    metric: Literal["success_at_end", "success_once"] = "success_at_end"
-    """success_at_end (the paper's: object within 0.1 of the goal at the end) or success_once."""
+    metric: Literal["success_at_end", "success_once", "lifted_at_end"] = "success_at_end"
+    """success_at_end (the paper's: object within 0.1 of the goal at the end), success_once, or
+    lifted_at_end (graded: object held 1.5 cm above its resting height at the end; not in the paper)."""
     with_paper: bool = False
     """Put the paper's numbers beside ours (ours / paper), listing the paper's rows we lack."""
     reps: int = 2000

@@ -14,7 +14,7 @@ Modules are imported lazily, so `import ilad_bench.demos` is cheap.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 
 def ensure_demos(
@@ -30,13 +30,16 @@ def ensure_demos(
     split: str = "train",
     seed: int = 0,
     progress: bool = False,
+    object_ids: Sequence[str] | None = None,
 ) -> Path:
     """Return the path of the dataset `{category}-{split}-{planner label}-{num}` (.h5), making it
     first if missing; an interrupted generation resumes where it stopped. `profile` is a demo
-    profile of `ilad_bench.demos.generate.PROFILES` (smoke, quick, paper)."""
+    profile of `ilad_bench.demos.generate.PROFILES` (smoke, quick, paper); `object_ids` picks the
+    objects (default: the profile's first objects of the split)."""
     from ilad_bench.demos.generate import DemoSpec, generate
 
-    spec = DemoSpec(category, int(num), planner, bool(grasp_pose), float(delta), profile, split, int(seed))
+    spec = DemoSpec(category, int(num), planner, bool(grasp_pose), float(delta), profile, split, int(seed),
+                    tuple(object_ids or ()))
     return generate(spec, out=out, workers=workers, progress=progress)
 
 

@@ -88,6 +88,9 @@ class DemoSpec:
     profile: str = "quick"
     split: str = "train"
     seed: int = 0
+    objects: tuple[str, ...] = ()
+    """Object ids to make demos on (empty: the first `train_objects` of the split, per the profile).
+    The harness passes its job's training objects, so the demos cover what the policy trains on."""
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -126,6 +129,12 @@ class DemoSpec:
         from ilad_bench.assets import object_ids
 
         ids = object_ids(self.category, self.split)
+        if self.objects:
+            unknown = sorted(set(self.objects) - set(ids))
+            if unknown:
+                raise IladBenchError(f"demo objects {unknown} are not {self.category} {self.split} objects; "
+                                     f"choose from `ilad-bench assets list --category {self.category}`")
+            return list(self.objects)
         n = get_profile(self.profile).train_objects
         return ids[:n] if n else ids
 

@@ -6,6 +6,10 @@ Trial i resets its environment with seed `seed_base + i`, so two methods evaluat
 seed). An episode runs until truncation (the task's horizon) or a failure termination; reaching
 the goal does not stop it, so `success_at_end` (the paper's headline) is the success flag at the
 last step and `success_once` whether it was ever set.
+
+Tasks whose info also has `lifted` (the relocate task: object held at least 1.5 cm above its
+resting height) get `lifted_at_end`, and those with `obj_to_goal_dist` get `goal_dist_at_end`
+(metres): graded figures for budgets too small to reach the goal, never the headline.
 """
 
 from __future__ import annotations
@@ -27,7 +31,8 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
     """Run `trials` episodes of `agent` (deterministic) in `env`, batched by `env.num_envs`.
 
     Returns the means `success_at_end`, `success_once`, `return` (undiscounted episode return),
-    `episode_len`, and per-trial lists `per_trial` ({seed, success_at_end, success_once, return}).
+    `episode_len`, `lifted_at_end` and `goal_dist_at_end` when the task reports them (else None),
+    and per-trial lists `per_trial` ({seed, success_at_end, success_once, return, ...}).
     """
     import torch
 
@@ -43,6 +48,9 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
             alive = np.ones(n_env, dtype=bool)
             at_end = np.zeros(n_env, dtype=bool)
             once = np.zeros(n_env, dtype=bool)
+            lifted = np.zeros(n_env, dtype=bool)
+            goal_dist = np.full(n_env, np.nan)
+            has = {"lifted": False, "obj_to_goal_dist": False}
             ret = np.zeros(n_env, dtype=np.float64)
             length = np.zeros(n_env, dtype=np.int64)
             for _ in range(horizon):
@@ -54,20 +62,29 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
                 length += alive
                 once |= success & alive
                 at_end = np.where(alive, success, at_end)
+                if "lifted" in info:
+                    has["lifted"] = True
+                    lifted = np.where(alive, _np(info["lifted"]).astype(bool).reshape(n_env), lifted)
+                if "obj_to_goal_dist" in info:
+                    has["obj_to_goal_dist"] = True
+                    goal_dist = np.where(alive, _np(info["obj_to_goal_dist"]).astype(np.float64).reshape(n_env), goal_dist)
                 done = _np(truncated).astype(bool).reshape(n_env) | (_np(terminated).astype(bool).reshape(n_env) & fail)
                 alive &= ~done
                 if not alive.any():
                     break
             for j in range(min(n_env, trials - start)):
-                per_trial.append(
-                    {
-                        "seed": seeds[j],
-                        "success_at_end": bool(at_end[j]),
-                        "success_once": bool(once[j]),
-                        "return": float(ret[j]),
-                        "episode_len": int(length[j]),
-                    }
-                )
+                trial = {
+                    "seed": seeds[j],
+                    "success_at_end": bool(at_end[j]),
+                    "success_once": bool(once[j]),
+                    "return": float(ret[j]),
+                    "episode_len": int(length[j]),
+                }
+                if has["lifted"]:
+                    trial["lifted_at_end"] = bool(lifted[j])
+                if has["obj_to_goal_dist"]:
+                    trial["goal_dist_at_end"] = float(goal_dist[j])
+                per_trial.append(trial)
     return {
         "trials": len(per_trial),
         "seed_base": int(seed_base),
@@ -75,5 +92,7 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
         "success_once": float(np.mean([t["success_once"] for t in per_trial])),
         "return": float(np.mean([t["return"] for t in per_trial])),
         "episode_len": float(np.mean([t["episode_len"] for t in per_trial])),
+        **{k: (float(np.mean([t[k] for t in per_trial])) if all(k in t for t in per_trial) else None)
+           for k in ("lifted_at_end", "goal_dist_at_end")},
         "per_trial": per_trial,
     }

@@ -280,12 +280,14 @@ def _demo_path(prof: dict[str, Any], category: str, workers: int | None = None) 
     except ImportError as e:
         raise IladBenchError(f"not available yet: ilad_bench.demos.ensure_demos ({e})") from e
     d = prof["demos"]
-    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}"
+    # The demos are made on the job's training objects (the policy trains on the same ones).
+    train_ids = _object_ids(prof, category)[0]
+    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{hash_json(train_ids)[:8]}"
     with _lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
         return Path(
             ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
                          delta=float(d["delta"]), profile=d["profile"],
-                         workers=int(d["workers"]) if workers is None else workers)
+                         workers=int(d["workers"]) if workers is None else workers, object_ids=train_ids)
         )
 
 
@@ -438,7 +440,8 @@ def _run_job(job: Job) -> dict[str, Any]:
             if not train_env:
                 train_env.append(train_task.make(num_envs, split="train", seed=eval_seed))
             res = evaluate(agent, train_env[0], int(h["eval_train_trials"]), eval_seed + SPLIT_SEED_OFFSET["train"])
-        logger.scalars(it, {f"eval_train/{k}": res[k] for k in ("success_at_end", "success_once", "return")})
+        logger.scalars(it, {f"eval_train/{k}": res[k] for k in ("success_at_end", "success_once", "return", "lifted_at_end", "goal_dist_at_end")
+                            if res.get(k) is not None})
         progress.success = res["success_at_end"]
         state["evaluated"].add(it)
 
@@ -491,7 +494,8 @@ def _run_job(job: Job) -> dict[str, Any]:
             **res,
         }
         atomic_write_json(run_dir / RESULT_FILE, result)
-        logger.info(f"done: test success_at_end {res['success_at_end']:.2f}, success_once {res['success_once']:.2f} "
+        lifted = "" if res.get("lifted_at_end") is None else f", lifted_at_end {res['lifted_at_end']:.2f}"
+        logger.info(f"done: test success_at_end {res['success_at_end']:.2f}, success_once {res['success_once']:.2f}{lifted} "
                     f"({res['trials']} trials, train {_fmt_s(train_wall)})")
     finally:
         for e in train_env:

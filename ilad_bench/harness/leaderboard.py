@@ -54,6 +54,7 @@ def _entry(r: results_mod.Result) -> dict[str, Any]:
         "seed": r.seed,
         "success_at_end": r.success_at_end,
         "success_once": r.success_once,
+        **({} if r.lifted_at_end is None else {"lifted_at_end": r.lifted_at_end}),
         "trials": int(res.get("trials", 0)),
         "iteration": int(res.get("iteration", 0)),
         "train_wall_s": float(res.get("train_wall_s", 0.0)),
@@ -127,10 +128,15 @@ def write_readme(root: Path | None = None) -> Path:
                 rs.append(results_mod.Result(method=d["method"], variant=d["variant"], label=d["label"],
                                              category=e["category"], seed=e["seed"], profile=prof,
                                              success_at_end=e["success_at_end"], success_once=e["success_once"],
-                                             trials=e["trials"], train_wall_s=e["train_wall_s"], run_dir=p))
+                                             lifted_at_end=e.get("lifted_at_end"), trials=e["trials"], train_wall_s=e["train_wall_s"], run_dir=p))
         t = tables.build(rs, table="main", reps=1000)
         lines += [f"## Profile `{prof}`", ""]
         lines += tables.render(t, "markdown").splitlines()[2:]
+        if any(r.lifted_at_end is not None for r in rs):
+            lifted = tables.build(rs, table="main", metric="lifted_at_end", reps=1000)
+            lines += ["", "Graded figure (not the paper's): **lifted_at_end**, the share of test trials ending with the",
+                      "object held at least 1.5 cm above its resting height (missing for results that predate it).", ""]
+            lines += [ln for ln in tables.render(lifted, "markdown").splitlines()[2:] if ln.startswith("|")]
         lines += ["", "| Method | Runs | Trials per run | Train wall time (sum) | Machines | Revision |", "|---|---|---|---|---|---|"]
         for p, d in files:
             if d["profile"] != prof:

@@ -12,6 +12,9 @@ from ilad_bench.io import read_json
 from ilad_bench.profiles import profile_label
 
 REQUIRED = {"method": str, "label": str, "category": str, "seed": int, "success_at_end": float, "success_once": float}
+#: Metrics a table can show: the paper's success_at_end (headline), success_once, and the graded
+#: lifted_at_end (object held above its resting height at the end; absent in older results).
+METRICS = ("success_at_end", "success_once", "lifted_at_end")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,10 +33,13 @@ class Result:
     trials: int
     train_wall_s: float
     run_dir: Path
+    lifted_at_end: float | None = None
+    """Share of test trials ending with the object lifted (None when the result predates it)."""
 
-    def metric(self, name: str) -> float:
-        """`success_at_end` or `success_once`."""
-        return float(getattr(self, name))
+    def metric(self, name: str) -> float | None:
+        """One of `METRICS` (None when this result does not have it)."""
+        v = getattr(self, name)
+        return None if v is None else float(v)
 
 
 def _check(data: Any) -> str | None:
@@ -44,8 +50,10 @@ def _check(data: Any) -> str | None:
         ok = isinstance(v, (int, float)) and not isinstance(v, bool) if t is float else isinstance(v, t)
         if not ok:
             return f"field {k!r} missing or not {t.__name__}"
-    for k in ("success_at_end", "success_once"):
-        if not 0.0 <= float(data[k]) <= 1.0:
+    if data.get("lifted_at_end") is not None and not isinstance(data["lifted_at_end"], (int, float)):
+        return "field 'lifted_at_end' is not a number"
+    for k in METRICS:
+        if data.get(k) is not None and not 0.0 <= float(data[k]) <= 1.0:
             return f"{k} = {data[k]} outside [0, 1]"
     return None
 
@@ -67,6 +75,7 @@ def load_result(run_dir: Path) -> Result:
         seed=int(data["seed"]), profile=profile_label(str(data.get("profile", "")), data.get("overrides") or []), success_at_end=float(data["success_at_end"]),
         success_once=float(data["success_once"]), trials=int(data.get("trials", 0)),
         train_wall_s=float(data.get("train_wall_s", 0.0)), run_dir=Path(run_dir),
+        lifted_at_end=None if data.get("lifted_at_end") is None else float(data["lifted_at_end"]),
     )
 
 

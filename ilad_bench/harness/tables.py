@@ -13,7 +13,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ilad_bench import stats
-from ilad_bench.harness.results import Result
+from ilad_bench.harness.results import METRICS, Result
 
 CATEGORIES = ("bottle", "remote", "mug", "can", "camera")
 TABLES = ("main", "ablation", "demo-quality", "t-sweep")
@@ -173,11 +173,13 @@ def build(results: Sequence[Result], *, table: str = "main", metric: str = "succ
           reps: int = 2000, paper_rows: bool = False) -> Table:
     """Build `table` from results (one profile's, or rows get the profile in brackets); with
     `paper_rows`, rows the paper reports but no run has are listed with missing cells."""
-    if metric not in ("success_at_end", "success_once"):
+    if metric not in METRICS:
         from ilad_bench.errors import unknown_choice
 
-        raise unknown_choice("metric", metric, ("success_at_end", "success_once"))
+        raise unknown_choice("metric", metric, METRICS)
     chosen, columns, paper = select(results, table)
+    if metric != "success_at_end":
+        paper = type(paper)()  # the paper reports success at the end only
     profiles = sorted({r.profile for r in chosen})
     notes = []
 
@@ -187,7 +189,10 @@ def build(results: Sequence[Result], *, table: str = "main", metric: str = "succ
 
     by_row: dict[str, dict[str, dict[int, float]]] = {}
     for r in chosen:
-        by_row.setdefault(row_of(r), {}).setdefault(r.category, {})[r.seed] = r.metric(metric)
+        cell = by_row.setdefault(row_of(r), {}).setdefault(r.category, {})
+        value = r.metric(metric)
+        if value is not None:  # a result without this metric is missing, never zero
+            cell[r.seed] = value
     rows = _row_order(set(by_row), table, chosen)
     cats = [c for c in columns if c != "average"]
     if paper_rows and len(profiles) <= 1:
