@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# GPU check of the relocate tasks (issue 3), for a machine with a CUDA GPU; a few minutes.
+# GPU check of the relocate tasks (issue 3) and of demo generation (issue 4), for a machine with a
+# CUDA GPU; a few minutes.
 #
 #   scripts/gpu_check.sh                 # physx_cuda envs with 256, 1024 and 4096 parallel scenes
 #   scripts/gpu_check.sh --dry-run       # same code path on physx_cpu, one env (no GPU needed)
@@ -23,4 +24,14 @@ if [ "${1:-}" != "--dry-run" ]; then
     echo "gpu_check: nvidia-smi not found; is this a GPU machine? (use --dry-run on CPU)" >&2
   fi
 fi
-exec "$py" -m ilad_bench.tasks.gpu_check "$@"
+"$py" -m ilad_bench.tasks.gpu_check "$@"
+
+# Demos (issue 4): CEM candidates batched across physx_cuda scenes (one per candidate, paper
+# profile: 200), the executing env on physx_cpu. Compares a GPU rollout with the CPU one, makes
+# 2 demo attempts, prints demos/h. With --dry-run: the same code on one physx_cpu scene (smoke profile).
+echo "== demos: CEM candidates on the GPU =="
+if [ "${1:-}" = "--dry-run" ]; then
+  "$py" -m ilad_bench.demos.gpu_check --attempts 1 --profile smoke --dry-run
+else
+  "$py" -m ilad_bench.demos.gpu_check --attempts 2
+fi

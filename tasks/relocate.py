@@ -325,7 +325,21 @@ class ILADRelocateEnv(BaseEnv):
             seeds = [2022] if seed is None else ([seed] if np.isscalar(seed) else list(seed))
             s = int(np.random.SeedSequence([int(v) for v in seeds]).generate_state(1)[0])
             self._gen = torch.Generator(device=self.device).manual_seed(s)
-        return super().reset(seed=seed, options=options)
+        out = super().reset(seed=seed, options=options)
+        self._sleep_parked()
+        return out
+
+    def _sleep_parked(self) -> None:
+        """physx_cpu: put the parked pool objects back to sleep. ManiSkill's reset and state
+        restore wake every body, and PhysX then simulates all parked objects until they fall
+        asleep again (about 10 control steps after each reset; measured for planners' restores:
+        1.6x slower rollouts). They lie at rest on the floor, far from the table."""
+        if self.gpu_sim_enabled or not hasattr(self, "_pool"):
+            return
+        for slot, actor in enumerate(self._pool):
+            if slot != self._active:
+                for body in actor._bodies:
+                    body.put_to_sleep()
 
     def _rand(self, *shape: int) -> torch.Tensor:
         return torch.rand(shape, generator=self._gen, device=self.device)
@@ -521,6 +535,7 @@ class ILADRelocateEnv(BaseEnv):
                     raise IladBenchError("the state was saved with other objects in these parallel scenes; restore it into an env made with the same objects and seed")
             self.goal_site.set_pose(Pose.create_from_pq(self.goal_pos))
         super().set_state_dict(state, env_idx)
+        self._sleep_parked()
 
 
 def register_envs() -> None:

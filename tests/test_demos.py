@@ -202,6 +202,86 @@ def test_spec_validation():
         DemoSpec(CATEGORY, 2, planner="rrt", grasp_pose=False)
     with pytest.raises(IladBenchError, match="profile"):
         DemoSpec(CATEGORY, 2, profile="huge")
+    with pytest.raises(IladBenchError, match="backend"):
+        DemoSpec(CATEGORY, 2, backend="physx_tpu")
+    cpu, gpu = DemoSpec(CATEGORY, 2), DemoSpec(CATEGORY, 2, backend="physx_cuda")
+    assert "backend" not in cpu.config()["spec"] and gpu.config()["spec"]["backend"] == "physx_cuda"
+
+
+def test_lean_rollout_matches_maniskill_control_step():
+    """The lean CPU rollout simulates what ManiSkill's `set_state_dict` + `_step_action` do
+    (hand in free space: no contact history in play), leaves the parked objects asleep and
+    where they were, and never touches the executing env."""
+    from ilad_bench.demos.generate import DemoSpec
+    from ilad_bench.demos.sim import CPURolloutSim, StepActionRolloutSim, make_task_env
+
+    ids = DemoSpec(CATEGORY, 1, profile="smoke").object_ids()
+    env = make_task_env(CATEGORY, ids, "train")
+    plan = make_task_env(CATEGORY, ids, "train", obs_mode="none", reward_mode="none")
+    try:
+        u, p = env.unwrapped, plan.unwrapped
+        env.reset(seed=3)
+        state = u.get_state_dict()
+        seqs = np.clip(0.7 * np.random.default_rng(0).standard_normal((6, 3, 22)), -1, 1)
+        kp_ref, obj_ref = StepActionRolloutSim(plan).rollout(state, seqs)
+        kp, obj = CPURolloutSim(plan).rollout(state, seqs)
+        np.testing.assert_allclose(kp.numpy(), kp_ref.numpy(), atol=1e-6)
+        np.testing.assert_allclose(obj.numpy(), obj_ref.numpy(), atol=1e-5)
+        assert float((kp[1:] - kp[:1]).norm(dim=-1).max()) > 0.01  # the candidates differ
+        parked = [a for a in p._pool if a is not p.obj]
+        assert parked and all(a._bodies[0].is_sleeping for a in parked)
+        for a in parked:
+            np.testing.assert_allclose(a.get_state().numpy()[0], state["actors"][a.name].numpy()[0], atol=1e-6)
+        after = u.get_state_dict()
+        for k, v in state["articulations"].items():
+            assert torch.equal(after["articulations"][k], v)
+    finally:
+        env.close()
+        plan.close()
+
+
+def test_batched_rollout_path_on_one_cpu_scene():
+    """The GPU path's code (state broadcast into a planning env holding only the episode's
+    object, batched `_step_action`) run on a one-scene physx_cpu env: same results as the lean
+    CPU rollout in free space; the planning env is rebuilt only when the object changes."""
+    from ilad_bench.demos.generate import DemoSpec
+    from ilad_bench.demos.sim import CPURolloutSim, GPURolloutSim, make_task_env
+
+    ids = DemoSpec(CATEGORY, 1, profile="smoke").object_ids()
+    env = make_task_env(CATEGORY, ids, "train")
+    plan = make_task_env(CATEGORY, ids, "train", obs_mode="none", reward_mode="none")
+    batched = GPURolloutSim(env, 1, backend="physx_cpu")
+    try:
+        u = env.unwrapped
+        seqs = np.clip(0.7 * np.random.default_rng(1).standard_normal((3, 3, 22)), -1, 1)
+        changes, prev = 0, None
+        for seed in (3, 4, 5, 6):
+            env.reset(seed=seed)
+            changes, prev = changes + (u.obj.name != prev), u.obj.name
+            state = u.get_state_dict()
+            kp, obj = batched.rollout(state, seqs)
+            kp_ref, obj_ref = CPURolloutSim(plan).rollout(state, seqs)
+            np.testing.assert_allclose(kp.numpy(), kp_ref.numpy(), atol=1e-5)
+            np.testing.assert_allclose(obj.numpy(), obj_ref.numpy(), atol=1e-4)
+        assert batched.builds == changes
+        assert batched._env.unwrapped.obj.name == u.obj.name
+    finally:
+        batched.close()
+        env.close()
+        plan.close()
+    with pytest.raises(IladBenchError, match="num_envs=1"):
+        GPURolloutSim(env, 4, backend="physx_cpu")
+
+
+def test_gpu_backend_needs_cuda():
+    """`--backend physx_cuda` on a machine without CUDA is a clear error, raised before any env
+    is made (the batched path itself runs in scripts/gpu_check.sh on a GPU machine)."""
+    from ilad_bench.demos.generate import DemoSpec, DemoWorker
+
+    if torch.cuda.is_available():
+        pytest.skip("CUDA present: the GPU path is checked by scripts/gpu_check.sh")
+    with pytest.raises(IladBenchError, match="CUDA"):
+        DemoWorker(DemoSpec(CATEGORY, 1, profile="smoke", backend="physx_cuda"))
 
 
 def test_grasps_preview_cli(smoke, tmp_path):

@@ -145,3 +145,24 @@ def test_lifted_metric_is_missing_for_results_without_it(tmp_path: Path) -> None
     assert tables.build(found, reps=100).cells[("RL", "bottle")].n == 3  # the headline has all three
     with pytest.raises(Exception, match="lifted_at_end"):
         tables.build(found, metric="lifted", reps=100)
+
+
+def test_leaderboard_refuses_to_mix_settings_in_one_row(tmp_path: Path) -> None:
+    board = tmp_path / "board"
+    board.mkdir()
+    shutil.copy(paths.leaderboard_dir() / "schema.json", board / "schema.json")
+    old, new = tmp_path / "old", tmp_path / "new"
+    for seed in (0, 1):
+        _write(old, "rl", "", "RL", "bottle", seed, 0.1, 0.2)
+    rd = _write(new, "rl", "", "RL", "bottle", 0, 0.5, 0.6)
+    cfg = read_json(rd / "config.json")
+    atomic_write_json(rd / "config.json", {**cfg, "profile": {"method.rl": {"init_log_std": -1.0}}})  # a changed profile
+    leaderboard.add([old], root=board)
+    path = leaderboard.file_for("rl", "", "quick", board)
+    with pytest.raises(Exception, match="other settings.*--replace"):
+        leaderboard.add([new], root=board)
+    assert len(read_json(path)["runs"]) == 2  # untouched
+    leaderboard.add([new], root=board, replace=True)
+    runs = read_json(path)["runs"]
+    assert [(e["seed"], e["success_at_end"]) for e in runs] == [(0, 0.5)]
+    assert runs[0]["settings_hash"] == leaderboard.settings_hash(rd)

@@ -41,6 +41,8 @@ class Generate:
     """Base seed of the attempts' resets."""
     out: str | None = None
     """Parent folder of the dataset (default: ILAD_BENCH_DEMOS or demos/)."""
+    backend: Literal["physx_cpu", "physx_cuda"] = "physx_cpu"
+    """Where CEM candidates are simulated: physx_cpu (one after another, per worker) or physx_cuda (batched, one GPU scene per candidate; needs a CUDA GPU)."""
 
 
 @dataclasses.dataclass
@@ -72,7 +74,8 @@ def run_generate(cfg: Generate) -> int:
     from ilad_bench.demos import ensure_demos
 
     path = ensure_demos(cfg.category, cfg.num, planner=cfg.planner, grasp_pose=not cfg.no_grasp_pose, delta=cfg.delta,
-                        profile=cfg.profile, workers=cfg.workers, out=cfg.out, split=cfg.split, seed=cfg.seed, progress=True)
+                        profile=cfg.profile, workers=cfg.workers, out=cfg.out, split=cfg.split, seed=cfg.seed, progress=True,
+                        backend=cfg.backend)
     print(path)
     return 0
 

@@ -19,6 +19,9 @@ class AddConfig:
 
     run_dirs: tyro.conf.Positional[tuple[Path, ...]]
     """Run folders, or folders holding run folders (e.g. runs/quick)."""
+    replace: bool = False
+    """Drop runs of a results file that were made with other settings (a changed profile) instead
+    of refusing to mix them into one row."""
 
 
 @dataclasses.dataclass
@@ -36,7 +39,7 @@ def add_main(argv: list[str]) -> int:
     from ilad_bench.harness import leaderboard
 
     cfg = tyro.cli(AddConfig, args=argv, prog="ilad-bench leaderboard add")
-    written, warnings = leaderboard.add(list(cfg.run_dirs))
+    written, warnings = leaderboard.add(list(cfg.run_dirs), replace=cfg.replace)
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     for p in written:

@@ -40,6 +40,10 @@ class DemoBench:
     """Synthesize grasps into a temporary cache (times grasp synthesis too)."""
     json_out: str | None = None
     """Also write the figures to this JSON file."""
+    backend: Literal["physx_cpu", "physx_cuda"] = "physx_cpu"
+    """Where CEM candidates are simulated (physx_cuda: batched on the GPU)."""
+    rollout: Literal["lean", "step-action"] = "lean"
+    """physx_cpu candidate simulator: lean, or ManiSkill's full control step (the reference, to time the gain)."""
 
 
 def _grasp_rate(files: list[Path]) -> tuple[int, int]:
@@ -58,11 +62,11 @@ def bench_category(cfg: DemoBench, category: str) -> dict:
     from ilad_bench.demos.generate import DemoSpec, dataset_dir, generate, read_attempts
 
     out = Path(tempfile.mkdtemp(prefix=f"bench-demos-{category}-"))
-    spec = DemoSpec(category, cfg.num, cfg.planner, True, 0.06, cfg.profile, "train", cfg.seed)
+    spec = DemoSpec(category, cfg.num, cfg.planner, True, 0.06, cfg.profile, "train", cfg.seed, backend=cfg.backend)
     t0 = time.perf_counter()
     err = None
     try:
-        generate(spec, out=out, workers=cfg.workers, progress=True)
+        generate(spec, out=out, workers=cfg.workers, progress=True, rollout=cfg.rollout)
     except Exception as e:  # report what was measured, then the error
         err = f"{type(e).__name__}: {e}"
     wall = time.perf_counter() - t0
@@ -85,6 +89,8 @@ def bench_category(cfg: DemoBench, category: str) -> dict:
         "profile": cfg.profile,
         "planner": cfg.planner,
         "workers": cfg.workers,
+        "backend": cfg.backend,
+        "rollout": cfg.rollout,
         "demos": len(ok),
         "attempts": len(log),
         "reach_rate": round(len(ok) / max(1, len(log)), 3),
@@ -98,6 +104,9 @@ def bench_category(cfg: DemoBench, category: str) -> dict:
         "demos_per_hour": round(len(ok) / wall * 3600, 1) if wall > 0 else 0.0,
         "cpu_seconds_per_demo": round(cpu / max(1, len(ok)), 1),
         "demos_per_hour_2_dedicated_cores_est": round(2 * 3600 * len(ok) / cpu, 1) if cpu > 0 else None,
+        # the same without the (cached once per object and resting pose) grasp synthesis
+        "demos_per_hour_2_cores_est_warm_grasps": round(2 * 3600 * len(ok) / (cpu * (1 - grasp_s / secs)), 1) if cpu > 0 and secs > grasp_s else None,
+        "grasp_synthesis_s": round(grasp_s, 1),
         "time_share": {
             "grasp_synthesis_validation": round(grasp_s / max(secs, 1e-9), 3),
             "candidate_rollouts": round(plan_s / max(secs, 1e-9), 3),
@@ -124,13 +133,14 @@ def main(argv: list[str]) -> int:
         os.environ["ILAD_BENCH_CACHE"] = cache_tmp
     print(f"machine: {platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load {os.getloadavg()[0]:.1f}; workers {cfg.workers}")
-    results = [bench_category(cfg, c) for c in cfg.category]
-    for r in results:
-        print(json.dumps(r, indent=2))
-    if cfg.json_out:
-        from ilad_bench.io import atomic_write_json
+    from ilad_bench.io import atomic_write_json
 
-        atomic_write_json(cfg.json_out, {"results": results, "load_avg": os.getloadavg()[0], "cores": os.cpu_count()})
+    results = []
+    for c in cfg.category:  # each category's figures are printed and saved as soon as it is done
+        results.append(bench_category(cfg, c))
+        print(json.dumps(results[-1], indent=2), flush=True)
+        if cfg.json_out:
+            atomic_write_json(cfg.json_out, {"results": results, "load_avg": os.getloadavg()[0], "cores": os.cpu_count()})
     if cache_tmp:
         shutil.rmtree(cache_tmp, ignore_errors=True)
     return 0

@@ -202,7 +202,7 @@ def object_points(asset, n: int) -> tuple[np.ndarray, np.ndarray]:
 def cvae_grasps(model: GraspCVAE, asset, n: int, generator: torch.Generator | None = None, refine_steps: int = 50) -> Grasps:
     """Sample `n` grasps for any object (seen or not) and refine them with the synthesis
     energy for `refine_steps` noise-free steps (GraspTTA's test-time adaptation)."""
-    from ilad_bench.demos.energy import ObjectSDF
+    from ilad_bench.demos.energy import object_sdf
     from ilad_bench.demos.hand_model import hand_model
     from ilad_bench.demos.synthesis import optimize
 
@@ -211,7 +211,7 @@ def cvae_grasps(model: GraspCVAE, asset, n: int, generator: torch.Generator | No
     v = model.sample(torch.as_tensor(pts), n, generator)
     wp, wr, q = vectors_to_grasps(v, center, hand)
     if refine_steps > 0:
-        sdf = ObjectSDF.from_mesh_file(asset.visual_mesh)
+        sdf = object_sdf(asset.visual_mesh)
         gen = generator if generator is not None else torch.Generator().manual_seed(0)
         wp, wr, q, e = optimize(hand, sdf, wp, wr, q, refine_steps, 5e-3, 0.0, gen)
         energy = e["total"].numpy()

@@ -12,6 +12,8 @@ trilinearly, so every term is differentiable and batched.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import os
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +81,19 @@ class ObjectSDF:
         sdf = (out[0] + outside).reshape(shp)
         n = torch.nn.functional.normalize(out[1:].T, dim=-1).reshape(*shp, 3)
         return sdf, n
+
+
+@functools.lru_cache(maxsize=8)
+def _sdf_of(path: str, mtime_ns: int) -> ObjectSDF:
+    return ObjectSDF.from_mesh_file(path)
+
+
+def object_sdf(path: str | Path) -> ObjectSDF:
+    """`ObjectSDF.from_mesh_file(path)`, built once per process and mesh file (keyed by path and
+    modification time; 4 s per build, and grasps are made per object and resting pose). Shared:
+    do not modify it."""
+    p = str(Path(path).resolve())
+    return _sdf_of(p, os.stat(p).st_mtime_ns)
 
 
 @dataclasses.dataclass

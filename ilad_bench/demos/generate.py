@@ -34,6 +34,11 @@ from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.io import hash_json
 
 PLANNERS = ("cem", "rrt")
+#: Where the CEM candidates are simulated (the executing env is always physx_cpu).
+BACKENDS = ("physx_cpu", "physx_cuda")
+#: Rollout simulators of the physx_cpu backend: lean (`sim.CPURolloutSim`) or ManiSkill's full
+#: control step (`sim.StepActionRolloutSim`, the reference; for timing).
+CPU_ROLLOUTS = ("lean", "step-action")
 
 
 @dataclasses.dataclass
@@ -91,10 +96,14 @@ class DemoSpec:
     objects: tuple[str, ...] = ()
     """Object ids to make demos on (empty: the first `train_objects` of the split, per the profile).
     The harness passes its job's training objects, so the demos cover what the policy trains on."""
+    backend: str = "physx_cpu"
+    """Where CEM candidates are simulated: physx_cpu (one after another) or physx_cuda (batched)."""
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
             raise unknown_choice("planner", self.planner, PLANNERS)
+        if self.backend not in BACKENDS:
+            raise unknown_choice("backend", self.backend, BACKENDS)
         if self.planner == "rrt" and not self.grasp_pose:
             raise IladBenchError("--planner rrt plans toward the target grasp; it cannot be combined with --no-grasp-pose")
         if self.num < 1:
@@ -121,7 +130,10 @@ class DemoSpec:
         # The task's physics is part of the key: demos simulated under other contact settings or
         # friction do not replay in today's task (v2: object friction 1.5/1.0 came in).
         physics = {"settings": PhysicsSettings().settle_key(), "object_friction": list(OBJECT_FRICTION)}
-        return {"spec": dataclasses.asdict(self), "profile": dataclasses.asdict(get_profile(self.profile)),
+        spec = dataclasses.asdict(self)
+        if spec["backend"] == "physx_cpu":  # the default leaves the hash of earlier datasets alone
+            del spec["backend"]
+        return {"spec": spec, "profile": dataclasses.asdict(get_profile(self.profile)),
                 "object_ids": self.object_ids(), "physics": physics, "v": 2}
 
     def object_ids(self) -> list[str]:
@@ -148,24 +160,32 @@ def dataset_dir(spec: DemoSpec, out: str | Path | None = None) -> Path:
 class DemoWorker:
     """Makes demo attempts: the executing env, the planning env and the grasp library."""
 
-    def __init__(self, spec: DemoSpec) -> None:
+    def __init__(self, spec: DemoSpec, rollout: str = "lean") -> None:
+        from ilad_bench.demos import sim as rollout_sims
         from ilad_bench.demos.hand_model import hand_model
-        from ilad_bench.demos.sim import CPURolloutSim, make_task_env
 
         torch.set_num_threads(1)
+        if rollout not in CPU_ROLLOUTS:
+            raise unknown_choice("rollout", rollout, CPU_ROLLOUTS)
+        if spec.backend == "physx_cuda":
+            rollout_sims.require_physx_gpu()  # before the first CPU scene of the process
         self.spec = spec
         self.profile = get_profile(spec.profile)
         self.cem_cfg = dataclasses.replace(self.profile.cem, delta=spec.delta)
         self.ids = spec.object_ids()
-        self.env = make_task_env(spec.category, self.ids, spec.split)
-        self.plan_env = make_task_env(spec.category, self.ids, spec.split, obs_mode="none", reward_mode="none")
-        self.sim = CPURolloutSim(self.plan_env)
+        self.env = rollout_sims.make_task_env(spec.category, self.ids, spec.split)
+        self.plan_env = None
+        if spec.backend == "physx_cuda":
+            self.sim = rollout_sims.GPURolloutSim(self.env, self.cem_cfg.samples)
+        else:
+            self.plan_env = rollout_sims.make_task_env(spec.category, self.ids, spec.split, obs_mode="none", reward_mode="none")
+            sim_cls = rollout_sims.CPURolloutSim if rollout == "lean" else rollout_sims.StepActionRolloutSim
+            self.sim = sim_cls(self.plan_env)
         self.hand = hand_model()
         from mani_skill.utils import gym_utils
 
         self.max_episode_steps = int(gym_utils.find_max_episode_steps_value(self.env))
         self._grasps: dict[str, Any] = {}
-        self._sdfs: dict[str, Any] = {}
 
     def env_info(self) -> dict[str, Any]:
         """ManiSkill's `env_info` of the recorded task."""
@@ -324,13 +344,11 @@ class DemoWorker:
         """Plan with RRT in joint space; kinematic collisions against the object and table."""
         from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
 
-        from ilad_bench.demos.energy import ObjectSDF
+        from ilad_bench.demos.energy import object_sdf
         from ilad_bench.demos.hand_model import float_qpos_to_wrist
 
         u = self.env.unwrapped
-        if asset.object_id not in self._sdfs:
-            self._sdfs[asset.object_id] = ObjectSDF.from_mesh_file(asset.visual_mesh)
-        sdf = self._sdfs[asset.object_id]
+        sdf = object_sdf(asset.visual_mesh)
         pose = u.obj.pose.raw_pose[0].cpu().float()
         r_obj, p_obj = quaternion_to_matrix(pose[3:7]), pose[:3]
         root = u.agent.robot.pose.raw_pose[0, :3].cpu().float()
@@ -358,9 +376,12 @@ class DemoWorker:
             return None
 
     def close(self) -> None:
-        """Close both environments."""
+        """Close the executing and the planning environments."""
         self.env.close()
-        self.plan_env.close()
+        if self.plan_env is not None:
+            self.plan_env.close()
+        if hasattr(self.sim, "close"):
+            self.sim.close()
 
 
 def read_attempts(log: Path) -> list[dict[str, Any]]:
@@ -386,20 +407,22 @@ def _append(log: Path, rec: dict[str, Any]) -> None:
 _PROCESS_WORKER: dict[str, DemoWorker] = {}
 
 
-def _init_process(spec: DemoSpec) -> None:
+def _init_process(spec: DemoSpec, rollout: str) -> None:
     import os as _os
 
     _os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
-    _PROCESS_WORKER["w"] = DemoWorker(spec)
+    _PROCESS_WORKER["w"] = DemoWorker(spec, rollout)
 
 
 def _run_in_process(index: int, parts_dir: str) -> dict[str, Any]:
     return _PROCESS_WORKER["w"].attempt(index, Path(parts_dir))
 
 
-def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, progress: bool = True, max_attempts: int | None = None) -> Path:
+def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, progress: bool = True, max_attempts: int | None = None,
+             rollout: str = "lean") -> Path:
     """Make (or finish) the dataset of `spec`; returns the .h5 path. Resumable: finished demos
-    and logged attempts are kept; the run continues with the next attempt."""
+    and logged attempts are kept; the run continues with the next attempt. `rollout` picks the
+    physx_cpu candidate simulator (`CPU_ROLLOUTS`; "step-action" only to time the reference)."""
     from ilad_bench.demos.dataset import merge_parts
     from ilad_bench.io import atomic_write_json
 
@@ -407,6 +430,10 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
     final = folder / f"{spec.name}.h5"
     if final.exists() and final.with_suffix(".json").exists():
         return final
+    if spec.backend == "physx_cuda":  # a clear error before any folder is made
+        from ilad_bench.demos.sim import require_physx_gpu
+
+        require_physx_gpu()
     parts = folder / "parts"
     parts.mkdir(parents=True, exist_ok=True)
     atomic_write_json(folder / "config.json", spec.config())
@@ -435,7 +462,7 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
 
     if len(ok) < spec.num:
         if workers <= 1:
-            worker = DemoWorker(spec)
+            worker = DemoWorker(spec, rollout)
             try:
                 for i in todo:
                     if len(ok) >= spec.num:
@@ -447,7 +474,7 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
             import multiprocessing as mp
             from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_process, initargs=(spec,)) as pool:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_process, initargs=(spec, rollout)) as pool:
                 pending = set()
                 it = iter(todo)
                 while True:

@@ -97,14 +97,14 @@ def object_grasps(
         return _read(path, asset.object_id)
     if not build:
         raise IladBenchError(f"no grasps for {asset.object_id} yet; run `ilad-bench grasps synthesize --category {asset.category}`")
-    from ilad_bench.demos.energy import ObjectSDF
+    from ilad_bench.demos.energy import object_sdf
     from ilad_bench.demos.hand_model import hand_model
     from ilad_bench.demos.synthesis import synthesize
     from ilad_bench.demos.validate import validate_grasps
 
     from ilad_bench.tasks.resting import resting_poses
 
-    sdf = ObjectSDF.from_mesh_file(asset.visual_mesh)
+    sdf = object_sdf(asset.visual_mesh)
     rest = resting_poses(asset)
     if rest_index is not None:
         rest = rest[rest_index : rest_index + 1]

@@ -2,12 +2,16 @@
 candidate action sequences from a saved state (save/restore), and place a target grasp in the
 world.
 
-One planning environment (a second copy of the task, same objects) replays the candidates one
-after another from the executing environment's state; the executing environment itself is never
-restored, so the recorded demo is exactly what a replay from its initial state produces. On the
-CPU, throughput comes from running attempts in parallel worker processes (one pair of envs
-each). Batched candidates on a physx_cuda planning env (one scene per candidate) are not
-available yet: that path needs a GPU to be tested on.
+A planning copy of the task simulates the candidates from the executing environment's state;
+the executing environment itself is never restored, so the recorded demo is exactly what a
+replay from its initial state produces. Rollout simulators (`ilad_bench.demos.cem.RolloutSim`):
+  * `CPURolloutSim` (default, physx_cpu): candidates one after another, stepped lean (the
+    task's physics without ManiSkill's per-step bookkeeping; docs/demos.md, "Demo generation
+    speed"). On the CPU, throughput comes from worker processes (one pair of envs each).
+  * `StepActionRolloutSim`: the same through ManiSkill's `set_state_dict` + `_step_action`
+    (the reference the lean one is checked and timed against).
+  * `GPURolloutSim` (`--backend physx_cuda`): the candidates batched across the parallel scenes
+    of a physx_cuda planning env, one scene per candidate.
 """
 
 from __future__ import annotations
@@ -58,14 +62,11 @@ def make_task_env(category: str, object_ids: list[str], split: str, backend: str
     return gym.make(env_id_for(category), **kw)
 
 
-def _to_env_tensor(x: Any, device: torch.device) -> Any:
-    if isinstance(x, dict):
-        return {k: _to_env_tensor(v, device) for k, v in x.items()}
-    return torch.as_tensor(x, device=device)
-
-
-class CPURolloutSim:
-    """Candidates one after another in a planning copy of the task (physx_cpu)."""
+class StepActionRolloutSim:
+    """The reference rollout: candidates one after another through the task's own
+    `set_state_dict` and `_step_action` (ManiSkill's full control step). `CPURolloutSim` gives
+    the same results faster; this one is kept to check it and to time the difference
+    (`ilad-bench bench demos --rollout step-action`)."""
 
     def __init__(self, env) -> None:
         self.env = env.unwrapped
@@ -76,8 +77,7 @@ class CPURolloutSim:
         t0 = time.perf_counter()
         u = self.env
         kps, objs = [], []
-        acts = torch.as_tensor(actions, dtype=torch.float32)
-        for seq in acts:
+        for seq in torch.as_tensor(actions, dtype=torch.float32):
             u.set_state_dict(state)
             for a in seq:
                 u._step_action(a[None])
@@ -85,6 +85,209 @@ class CPURolloutSim:
             objs.append(u.object_position()[0])
         self.seconds += time.perf_counter() - t0
         return torch.stack(kps).cpu().float(), torch.stack(objs).cpu().float()
+
+
+class CPURolloutSim:
+    """Candidates one after another in a planning copy of the task (physx_cpu), stepped lean.
+
+    Same physics as `env._step_action` of the task (checked against it in
+    tests/test_demos.py), minus ManiSkill's per-step bookkeeping, which the planner does not
+    need (docs/demos.md, "Demo generation speed"):
+      * the full state (`set_state_dict`: task variables, the active object of the pool, every
+        actor) is restored once per `rollout` call; between candidates only what a candidate
+        changes is restored: the hand's articulation state and the active object's pose and
+        velocity. The task's `set_state_dict` puts the parked pool objects back to sleep
+        (setting their state wakes them, and PhysX would then simulate 40 objects resting on the
+        floor for its 0.4 s wake counter, i.e. for the whole 25-substep candidate: 2.3x the
+        PhysX time).
+      * per control step, the `pd_joint_delta_pos` targets (qpos at the start of the step plus
+        the clipped and scaled action, as `PDJointPosController.set_action`) are written
+        straight to the PhysX joint drives and the physics substeps are called directly; the
+        scaled actions of all candidates are computed in one batched op.
+      * keypoints and the object position are read once per candidate, at its end.
+    Drive targets need no restore: every control step writes all of them before stepping.
+    """
+
+    def __init__(self, env) -> None:
+        from mani_skill.agents.controllers.pd_joint_pos import PDJointPosController
+        from mani_skill.envs.sapien_env import BaseEnv
+
+        u = env.unwrapped
+        if u.gpu_sim_enabled:
+            raise IladBenchError("CPURolloutSim needs a physx_cpu planning env; use GPURolloutSim for physx_cuda")
+        ctrl = u.agent.controller
+        cfg = getattr(ctrl, "config", None)
+        if not isinstance(ctrl, PDJointPosController) or not cfg.use_delta or cfg.use_target or cfg.interpolate or not cfg.normalize_action:
+            raise IladBenchError(f"CPURolloutSim drives a normalized pd_joint_delta_pos controller without targets or interpolation; got {ctrl!r}")
+        hooks = ("_before_control_step", "_after_control_step", "_before_simulation_step", "_after_simulation_step")
+        overridden = [h for h in hooks if getattr(type(u), h) is not getattr(BaseEnv, h)]
+        if overridden:
+            raise IladBenchError(f"the task overrides {overridden}; CPURolloutSim would skip them: step it with env._step_action instead")
+        self.env = u
+        self.seconds = 0.0
+        self._px = u.scene.px
+        self._art = u.agent.robot._objs[0]
+        self._joints = [j._objs[0] for j in ctrl.joints]
+        self._dof_idx = np.asarray(ctrl.active_joint_indices.cpu().numpy())
+        self._low, self._high = ctrl.action_space_low.cpu(), ctrl.action_space_high.cpu()
+        self._substeps = int(u._sim_steps_per_control)
+        self._kp_links = [link._objs[0] for link in u.agent.keypoint_links]
+
+    def _restore_all(self, state: dict) -> None:
+        """The full task state (the task puts its parked pool objects back to sleep)."""
+        self.env.set_state_dict(state)
+
+    def rollout(self, state: dict, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """See `ilad_bench.demos.cem.RolloutSim`."""
+        import sapien
+        from mani_skill.utils.gym_utils import clip_and_scale_action
+
+        from ilad_bench.tasks.pointcloud import quat_rotate
+
+        t0 = time.perf_counter()
+        u = self.env
+        self._restore_all(state)
+        # what a candidate changes, as ManiSkill's CPU set_state writes it (same calls, same order)
+        h = np.asarray(state["articulations"][u.agent.robot.name], dtype=np.float32).reshape(-1)
+        dof = self._art.dof
+        root_pose, root_v, root_w = sapien.Pose(h[0:3], h[3:7]), h[7:10], h[10:13]
+        qpos, qvel = h[13:13 + dof], h[13 + dof:13 + 2 * dof]
+        o = np.asarray(state["actors"][u.obj.name], dtype=np.float32).reshape(-1)
+        obj_pose, obj_v, obj_w = sapien.Pose(o[0:3], o[3:7]), o[7:10], o[10:13]
+        entity, body = u.obj._objs[0], u.obj._bodies[0]
+        deltas = clip_and_scale_action(torch.as_tensor(actions, dtype=torch.float32), self._low, self._high).numpy()
+        kps = np.empty((len(deltas), len(self._kp_links), 3), dtype=np.float32)
+        raw = np.empty((len(deltas), 7), dtype=np.float32)
+        art, px, joints, idx = self._art, self._px, self._joints, self._dof_idx
+        for n, seq in enumerate(deltas):
+            art.set_root_pose(root_pose)
+            art.set_root_linear_velocity(root_v)
+            art.set_root_angular_velocity(root_w)
+            art.set_qpos(qpos)
+            art.set_qvel(qvel)
+            entity.pose = obj_pose
+            body.linear_velocity = obj_v
+            body.angular_velocity = obj_w
+            for d in seq:
+                target = art.get_qpos()[idx] + d
+                for joint, value in zip(joints, target.tolist()):
+                    joint.set_drive_target(value)
+                for _ in range(self._substeps):
+                    px.step()
+            for k, link in enumerate(self._kp_links):
+                kps[n, k] = link.entity_pose.p
+            pose = entity.pose
+            raw[n, :3], raw[n, 3:] = pose.p, pose.q
+        # the task's `object_position` (centre of mass), batched over the candidates
+        raw_t = torch.from_numpy(raw)
+        com = u._com_all[u.asset_idx].cpu().expand(len(raw_t), 3)
+        objs = raw_t[:, :3] + quat_rotate(raw_t[:, 3:7], com)
+        self.seconds += time.perf_counter() - t0
+        return torch.from_numpy(kps), objs.float()
+
+
+def require_physx_gpu() -> None:
+    """Enable SAPIEN's GPU PhysX, or raise an IladBenchError saying why it cannot be. Must run
+    before any CPU PhysX scene of the process exists (SAPIEN enables GPU PhysX only first)."""
+    from sapien import physx
+
+    if physx.is_gpu_enabled():
+        return
+    if not torch.cuda.is_available():
+        raise IladBenchError("--backend physx_cuda needs a CUDA GPU (torch.cuda.is_available() is False here); "
+                             "use --backend physx_cpu (the default)")
+    try:
+        physx.enable_gpu()
+    except Exception as e:  # no GPU library and no network to fetch it, or PhysX already in use on CPU
+        raise IladBenchError(
+            f"could not enable GPU PhysX ({type(e).__name__}: {e}); SAPIEN needs libPhysXGpu_64.so in "
+            f"~/.sapien/physx/{physx.version()}/ (fetched from GitHub on first use) and must enable the GPU "
+            "before any CPU scene is made in the process") from e
+
+
+class GPURolloutSim:
+    """Candidates batched across the parallel scenes of a physx_cuda planning copy of the task
+    (the issue's GPU path): one scene per candidate, the executing env's state broadcast to all
+    scenes, the K actions stepped for all candidates at once.
+
+    Every scene of the planning env must hold the episode's object, so the planning env is
+    (re)built with that single object whenever the executing env's object changes (a few
+    seconds on the GPU, once per attempt at most). The executing env stays on physx_cpu, so
+    the recorded demos replay on the CPU as before; the candidates' physics is GPU PhysX with
+    the task's settings (not bitwise the CPU's: a planning model, as the paper's).
+
+    `backend="physx_cpu"` (one scene, `num_envs=1`) runs the same code on the CPU, candidate by
+    candidate: for checking this path without a GPU (tests, `gpu_check --dry-run`), not for speed."""
+
+    def __init__(self, exec_env, num_envs: int, backend: str = "physx_cuda") -> None:
+        if backend == "physx_cuda":
+            require_physx_gpu()
+        elif backend != "physx_cpu" or int(num_envs) != 1:
+            raise IladBenchError(f"GPURolloutSim runs on physx_cuda, or on physx_cpu with num_envs=1 (got {backend}, {num_envs})")
+        self.exec_env = exec_env.unwrapped
+        self.backend = backend
+        self.num_envs = int(num_envs)
+        self.seconds = 0.0
+        self.builds = 0
+        self._env = None
+        self._object_id: str | None = None
+
+    def _planning_env(self, object_id: str):
+        """The planning env whose scenes all hold `object_id`."""
+        if self._object_id != object_id:
+            if self._env is not None:
+                self._env.close()
+            u = self.exec_env
+            # no renderer: a GPU machine need not have a Vulkan device for planning
+            self._env = make_task_env(u.category, [object_id], u.split, backend=self.backend, num_envs=self.num_envs,
+                                      obs_mode="none", reward_mode="none", render_backend="none")
+            self._env.reset(seed=0)
+            self._object_id = object_id
+            self.builds += 1
+        return self._env.unwrapped
+
+    def broadcast_state(self, state: dict, g) -> dict:
+        """The executing env's (1-scene) state as a state dict of the planning env `g`: its own
+        object actor and asset index, everything else copied to all scenes."""
+        n, dev = g.num_envs, g.device
+        obj_key = self.exec_env.obj.name
+        out = g.get_state_dict()
+        for kind in ("actors", "articulations"):
+            for key in out.get(kind, {}):
+                src = state[kind][obj_key if key == g.obj.name else key]
+                out[kind][key] = torch.as_tensor(src, dtype=torch.float32, device=dev).reshape(1, -1).expand(n, -1).clone()
+        for key in ("goal_pos", "rest_com_height", "elapsed_steps"):
+            out["task"][key] = torch.as_tensor(state["task"][key], device=dev).reshape(1, -1).expand(n, -1).clone()
+        return out
+
+    def rollout(self, state: dict, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """See `ilad_bench.demos.cem.RolloutSim`; candidates in chunks of `num_envs` scenes."""
+        t0 = time.perf_counter()
+        u = self.exec_env
+        asset = u.assets[int(torch.as_tensor(state["task"]["asset_idx"]).reshape(-1)[0])]
+        g = self._planning_env(asset.object_id)
+        gstate = self.broadcast_state(state, g)
+        acts = torch.as_tensor(actions, dtype=torch.float32, device=g.device)
+        kps, objs = [], []
+        for start in range(0, len(acts), self.num_envs):
+            chunk = acts[start:start + self.num_envs]
+            m = len(chunk)
+            if m < self.num_envs:  # pad: the spare scenes repeat the last candidate
+                chunk = torch.cat([chunk, chunk[-1:].expand(self.num_envs - m, -1, -1)], 0)
+            g.set_state_dict(gstate)
+            for k in range(chunk.shape[1]):
+                g._step_action(chunk[:, k])
+            kps.append(g.agent.keypoint_positions()[:m])
+            objs.append(g.object_position()[:m])
+        self.seconds += time.perf_counter() - t0
+        return torch.cat(kps).cpu().float(), torch.cat(objs).cpu().float()
+
+    def close(self) -> None:
+        """Close the planning env."""
+        if self._env is not None:
+            self._env.close()
+            self._env = None
+            self._object_id = None
 
 
 def _euler_alternative(q22: torch.Tensor) -> torch.Tensor:

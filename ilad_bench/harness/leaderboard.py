@@ -43,6 +43,16 @@ def file_for(method: str, variant: str, profile: str, root: Path | None = None) 
     return (root or paths.leaderboard_dir()) / "results" / f"{name}.{prof}.json"
 
 
+def settings_hash(run_dir: Path) -> str:
+    """Hash of a run's resolved configuration without its seed and category: equal for every
+    run of one table row made with the same settings (profile, overrides, method config)."""
+    try:
+        config = read_json(Path(run_dir) / "config.json")
+    except (OSError, ValueError) as e:
+        raise IladBenchError(f"{run_dir}: no readable config.json ({e})") from e
+    return hash_json({k: v for k, v in config.items() if k not in ("seed", "category", "config_hash")})
+
+
 def _entry(r: results_mod.Result) -> dict[str, Any]:
     res = read_json(r.run_dir / results_mod.RESULT_FILE)
     try:
@@ -60,14 +70,19 @@ def _entry(r: results_mod.Result) -> dict[str, Any]:
         "train_wall_s": float(res.get("train_wall_s", 0.0)),
         "eval_wall_s": float(res.get("eval_wall_s", 0.0)),
         "config_hash": res["config_hash"],
+        "settings_hash": settings_hash(r.run_dir),
         "added": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "provenance": {k: prov.get(k) for k in ("git", "versions", "plugin", "machine", "assets", "demos")},
     }
 
 
-def add(run_roots: list[Path], root: Path | None = None) -> tuple[list[Path], list[str]]:
+def add(run_roots: list[Path], root: Path | None = None, replace: bool = False) -> tuple[list[Path], list[str]]:
     """Add every finished run below `run_roots` to its results file (a run of the same category
-    and seed replaces the old one); regenerate the README. Returns (files written, warnings)."""
+    and seed replaces the old one); regenerate the README. Returns (files written, warnings).
+
+    A row must not mix settings: when the file already holds runs made with other settings (a
+    changed profile, say; `settings_hash`), this is an IladBenchError, unless `replace`, which
+    drops those older runs."""
     grouped: dict[tuple[str, str, str, str], list[results_mod.Result]] = {}
     warnings: list[str] = []
     for rr in run_roots:
@@ -83,9 +98,19 @@ def add(run_roots: list[Path], root: Path | None = None) -> tuple[list[Path], li
         data = read_json(path) if path.exists() else {
             "schema_version": SCHEMA_VERSION, "method": method, "variant": variant, "label": label,
             "profile": profile, "runs": []}
-        runs = {(e["category"], e["seed"]): e for e in data["runs"]}
-        for r in rs:
-            runs[(r.category, r.seed)] = _entry(r)
+        new = [_entry(r) for r in rs]
+        incoming = {e["settings_hash"] for e in new}
+        if len(incoming) > 1:
+            raise IladBenchError(f"the runs for {path.name} were made with {len(incoming)} different settings; add them from separate --out folders")
+        stale = [e for e in data["runs"] if e.get("settings_hash") not in incoming]
+        if stale and not replace:
+            raise IladBenchError(
+                f"{path} holds {len(stale)} run(s) made with other settings than these (settings hash "
+                f"{next(iter(incoming))[:12]}, e.g. a changed profile); one row must not mix them. Rename the "
+                "old file to keep it under another name, or pass --replace to drop those runs")
+        runs = {(e["category"], e["seed"]): e for e in data["runs"] if e not in stale}
+        for e in new:
+            runs[(e["category"], e["seed"])] = e
         data["runs"] = [runs[k] for k in sorted(runs, key=lambda k: (tables.CATEGORIES.index(k[0]) if k[0] in tables.CATEGORIES else 99, k[1]))]
         validate(data, root)
         atomic_write_json(path, data)
