@@ -154,7 +154,7 @@ def test_leaderboard_refuses_to_mix_settings_in_one_row(tmp_path: Path) -> None:
     old, new = tmp_path / "old", tmp_path / "new"
     for seed in (0, 1):
         _write(old, "rl", "", "RL", "bottle", seed, 0.1, 0.2)
-    rd = _write(new, "rl", "", "RL", "bottle", 0, 0.5, 0.6)
+    rd = _write(new, "rl", "", "RL", "bottle", 0, 0.5, 0.6, lifted=0.75)
     cfg = read_json(rd / "config.json")
     atomic_write_json(rd / "config.json", {**cfg, "profile": {"method.rl": {"init_log_std": -1.0}}})  # a changed profile
     leaderboard.add([old], root=board)
@@ -166,3 +166,6 @@ def test_leaderboard_refuses_to_mix_settings_in_one_row(tmp_path: Path) -> None:
     runs = read_json(path)["runs"]
     assert [(e["seed"], e["success_at_end"]) for e in runs] == [(0, 0.5)]
     assert runs[0]["settings_hash"] == leaderboard.settings_hash(rd)
+    readme = (board / "README.md").read_text()
+    graded = readme.split("**lifted_at_end**")[1]
+    assert "| RL | 0.75 ± 0.00 (n=1) |" in graded and "| RL | 0.50 ± 0.00 (n=1) |" in readme.split("**lifted_at_end**")[0]

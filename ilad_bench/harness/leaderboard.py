@@ -161,7 +161,11 @@ def write_readme(root: Path | None = None) -> Path:
             lifted = tables.build(rs, table="main", metric="lifted_at_end", reps=1000)
             lines += ["", "Graded figure (not the paper's): **lifted_at_end**, the share of test trials ending with the",
                       "object held at least 1.5 cm above its resting height (missing for results that predate it).", ""]
-            lines += [ln for ln in tables.render(lifted, "markdown").splitlines()[2:] if ln.startswith("|")]
+            blocks = "\n".join(tables.render(lifted, "markdown").splitlines()[2:]).split("\n\n")
+            for block in (b.strip("\n") for b in blocks):
+                if block.startswith("|"):  # the cells and probability-of-improvement tables
+                    lines += [block, ""]
+            lines.pop()
         lines += ["", "| Method | Runs | Trials per run | Train wall time (sum) | Machines | Revision |", "|---|---|---|---|---|---|"]
         for p, d in files:
             if d["profile"] != prof:
