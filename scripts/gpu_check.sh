@@ -18,6 +18,18 @@ if [ -x "$root/.venv/bin/python" ]; then py="$root/.venv/bin/python"; fi
 export MS_SKIP_ASSET_DOWNLOAD_PROMPT=1
 export PYTHONUNBUFFERED=1
 if [ "${1:-}" != "--dry-run" ]; then
+  # SAPIEN's physx_cuda needs libPhysXGpu_64.so, which sapien.physx.enable_gpu() downloads from
+  # GitHub on first use; a machine without internet must have it in place beforehand.
+  if ! "$py" - <<'PY'
+import pathlib, sys
+import sapien.physx as px
+d = pathlib.Path.home() / ".sapien" / "physx" / px.version()
+if not (d / "libPhysXGpu_64.so").exists():
+    sys.exit(f"gpu_check: {d}/libPhysXGpu_64.so is missing. SAPIEN downloads it from "
+             f"https://github.com/sapien-sim/physx-precompiled/releases/download/{px.version()}/linux-so.zip "
+             f"on first GPU use; without internet, unzip that file into {d} first.")
+PY
+  then exit 2; fi
   if command -v nvidia-smi >/dev/null 2>&1; then
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader || true
   else
