@@ -206,6 +206,15 @@ def test_spec_validation():
         DemoSpec(CATEGORY, 2, backend="physx_tpu")
     cpu, gpu = DemoSpec(CATEGORY, 2), DemoSpec(CATEGORY, 2, backend="physx_cuda")
     assert "backend" not in cpu.config()["spec"] and gpu.config()["spec"]["backend"] == "physx_cuda"
+    # explicit objects (the harness passes its training objects) replace the profile's choice
+    from ilad_bench.assets import object_ids
+
+    ids = object_ids(CATEGORY, "train")
+    chosen = DemoSpec(CATEGORY, 2, profile="smoke", objects=(ids[5], ids[3]))
+    assert chosen.object_ids() == [ids[5], ids[3]] and DemoSpec(CATEGORY, 2, profile="smoke").object_ids() == ids[:2]
+    assert chosen.config() != DemoSpec(CATEGORY, 2, profile="smoke").config()
+    with pytest.raises(IladBenchError, match="not .* train objects"):
+        DemoSpec(CATEGORY, 2, objects=("no-such-object",)).object_ids()
 
 
 def test_lean_rollout_matches_maniskill_control_step():

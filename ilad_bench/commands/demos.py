@@ -35,6 +35,9 @@ class Generate:
     """Planner and grasp-synthesis settings (paper = 200 samples, 10 elites, horizon 5)."""
     split: Literal["train", "test"] = "train"
     """Objects to make demos on."""
+    objects: tuple[str, ...] = ()
+    """Object ids of the split to make demos on (default: the profile's first objects), e.g.
+    objects imported with `ilad-bench assets import-mesh`."""
     workers: int = 1
     """Worker processes (one simulator each)."""
     seed: int = 0
@@ -75,7 +78,7 @@ def run_generate(cfg: Generate) -> int:
 
     path = ensure_demos(cfg.category, cfg.num, planner=cfg.planner, grasp_pose=not cfg.no_grasp_pose, delta=cfg.delta,
                         profile=cfg.profile, workers=cfg.workers, out=cfg.out, split=cfg.split, seed=cfg.seed, progress=True,
-                        backend=cfg.backend)
+                        object_ids=cfg.objects, backend=cfg.backend)
     print(path)
     return 0
 
