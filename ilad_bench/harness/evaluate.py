@@ -21,6 +21,10 @@ import numpy as np
 from ilad_bench.api import Agent, VecEnv
 
 
+#: Graded figures: task info key -> (result key, type), taken at each trial's last live step.
+GRADED = {"lifted": ("lifted_at_end", bool), "obj_to_goal_dist": ("goal_dist_at_end", float)}
+
+
 def _np(x: Any) -> np.ndarray:
     if hasattr(x, "detach"):
         x = x.detach().cpu().numpy()
@@ -48,9 +52,7 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
             alive = np.ones(n_env, dtype=bool)
             at_end = np.zeros(n_env, dtype=bool)
             once = np.zeros(n_env, dtype=bool)
-            lifted = np.zeros(n_env, dtype=bool)
-            goal_dist = np.full(n_env, np.nan)
-            has = {"lifted": False, "obj_to_goal_dist": False}
+            graded: dict[str, np.ndarray] = {}  # info key -> value at the last live step
             ret = np.zeros(n_env, dtype=np.float64)
             length = np.zeros(n_env, dtype=np.int64)
             for _ in range(horizon):
@@ -62,12 +64,9 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
                 length += alive
                 once |= success & alive
                 at_end = np.where(alive, success, at_end)
-                if "lifted" in info:
-                    has["lifted"] = True
-                    lifted = np.where(alive, _np(info["lifted"]).astype(bool).reshape(n_env), lifted)
-                if "obj_to_goal_dist" in info:
-                    has["obj_to_goal_dist"] = True
-                    goal_dist = np.where(alive, _np(info["obj_to_goal_dist"]).astype(np.float64).reshape(n_env), goal_dist)
+                for key in GRADED.keys() & info.keys():
+                    now = _np(info[key]).astype(np.float64).reshape(n_env)
+                    graded[key] = np.where(alive, now, graded.get(key, now))
                 done = _np(truncated).astype(bool).reshape(n_env) | (_np(terminated).astype(bool).reshape(n_env) & fail)
                 alive &= ~done
                 if not alive.any():
@@ -80,10 +79,9 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
                     "return": float(ret[j]),
                     "episode_len": int(length[j]),
                 }
-                if has["lifted"]:
-                    trial["lifted_at_end"] = bool(lifted[j])
-                if has["obj_to_goal_dist"]:
-                    trial["goal_dist_at_end"] = float(goal_dist[j])
+                for key, values in graded.items():
+                    name, kind = GRADED[key]
+                    trial[name] = kind(values[j])
                 per_trial.append(trial)
     return {
         "trials": len(per_trial),
@@ -92,7 +90,7 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
         "success_once": float(np.mean([t["success_once"] for t in per_trial])),
         "return": float(np.mean([t["return"] for t in per_trial])),
         "episode_len": float(np.mean([t["episode_len"] for t in per_trial])),
-        **{k: (float(np.mean([t[k] for t in per_trial])) if all(k in t for t in per_trial) else None)
-           for k in ("lifted_at_end", "goal_dist_at_end")},
+        **{name: (float(np.mean([t[name] for t in per_trial])) if all(name in t for t in per_trial) else None)
+           for name, _ in GRADED.values()},
         "per_trial": per_trial,
     }

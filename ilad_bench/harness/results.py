@@ -50,11 +50,14 @@ def _check(data: Any) -> str | None:
         ok = isinstance(v, (int, float)) and not isinstance(v, bool) if t is float else isinstance(v, t)
         if not ok:
             return f"field {k!r} missing or not {t.__name__}"
-    if data.get("lifted_at_end") is not None and not isinstance(data["lifted_at_end"], (int, float)):
-        return "field 'lifted_at_end' is not a number"
-    for k in METRICS:
-        if data.get(k) is not None and not 0.0 <= float(data[k]) <= 1.0:
-            return f"{k} = {data[k]} outside [0, 1]"
+    for k in METRICS:  # the required ones were type-checked above; lifted_at_end is optional
+        v = data.get(k)
+        if v is None:
+            continue
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            return f"field {k!r} is not a number"
+        if not 0.0 <= float(v) <= 1.0:
+            return f"{k} = {v} outside [0, 1]"
     return None
 
 

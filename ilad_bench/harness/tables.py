@@ -179,7 +179,7 @@ def build(results: Sequence[Result], *, table: str = "main", metric: str = "succ
         raise unknown_choice("metric", metric, METRICS)
     chosen, columns, paper = select(results, table)
     if metric != "success_at_end":
-        paper = type(paper)()  # the paper reports success at the end only
+        paper = {}  # the paper reports success at the end only
     profiles = sorted({r.profile for r in chosen})
     notes = []
 
