@@ -391,15 +391,20 @@ class ILADRelocateEnv(BaseEnv):
 
     # ------------------------------------------------------------------------------------------
     # quantities
+    def centre_of_mass(self, raw_pose: torch.Tensor) -> torch.Tensor:
+        """(N, 3) world centre of mass of the episode's object at actor poses `raw_pose` (N, 7)
+        (N = B, or any N of poses of a single-env object, e.g. a planner's candidates)."""
+        com = self._com_all[self.asset_idx].to(raw_pose.device)
+        return raw_pose[:, :3] + quat_rotate(raw_pose[:, 3:7], com.expand(len(raw_pose), 3))
+
     def object_position(self) -> torch.Tensor:
         """(B, 3) world position of the object's centre of mass."""
-        raw = self.obj.pose.raw_pose
-        return raw[:, :3] + quat_rotate(raw[:, 3:7], self._com_all[self.asset_idx])
+        return self.centre_of_mass(self.obj.pose.raw_pose)
 
     def object_pose(self) -> torch.Tensor:
         """(B, 7) [centre of mass, quaternion wxyz] of the object."""
         raw = self.obj.pose.raw_pose
-        return torch.cat([raw[:, :3] + quat_rotate(raw[:, 3:7], self._com_all[self.asset_idx]), raw[:, 3:7]], dim=1)
+        return torch.cat([self.centre_of_mass(raw), raw[:, 3:7]], dim=1)
 
     def hand_keypoints(self) -> torch.Tensor:
         """(B, K, 3) world positions of the hand keypoints (`floating_allegro.KEYPOINT_LINK_NAMES`)."""

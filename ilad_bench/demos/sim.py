@@ -133,20 +133,14 @@ class CPURolloutSim:
         self._substeps = int(u._sim_steps_per_control)
         self._kp_links = [link._objs[0] for link in u.agent.keypoint_links]
 
-    def _restore_all(self, state: dict) -> None:
-        """The full task state (the task puts its parked pool objects back to sleep)."""
-        self.env.set_state_dict(state)
-
     def rollout(self, state: dict, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """See `ilad_bench.demos.cem.RolloutSim`."""
         import sapien
         from mani_skill.utils.gym_utils import clip_and_scale_action
 
-        from ilad_bench.tasks.pointcloud import quat_rotate
-
         t0 = time.perf_counter()
         u = self.env
-        self._restore_all(state)
+        u.set_state_dict(state)  # the full task state; the task puts its parked objects back to sleep
         # what a candidate changes, as ManiSkill's CPU set_state writes it (same calls, same order)
         h = np.asarray(state["articulations"][u.agent.robot.name], dtype=np.float32).reshape(-1)
         dof = self._art.dof
@@ -178,10 +172,7 @@ class CPURolloutSim:
                 kps[n, k] = link.entity_pose.p
             pose = entity.pose
             raw[n, :3], raw[n, 3:] = pose.p, pose.q
-        # the task's `object_position` (centre of mass), batched over the candidates
-        raw_t = torch.from_numpy(raw)
-        com = u._com_all[u.asset_idx].cpu().expand(len(raw_t), 3)
-        objs = raw_t[:, :3] + quat_rotate(raw_t[:, 3:7], com)
+        objs = u.centre_of_mass(torch.from_numpy(raw))  # the task's object_position, for every candidate
         self.seconds += time.perf_counter() - t0
         return torch.from_numpy(kps), objs.float()
 

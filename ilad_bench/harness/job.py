@@ -265,23 +265,23 @@ def prepare_shared(jobs: list["Job"], workers: int = 1) -> None:
         needs = spec.needs_demos(cfg)
         if not needs and (job.category, "assets") in done:
             continue
-        _object_ids(prof, job.category)
+        train_ids = _object_ids(prof, job.category)[0]
         done.add((job.category, "assets"))
         if needs:
             print(f"preparing demos for {job.category} ({prof['demos']['num']}, {prof['demos']['planner']}) "
                   f"with {workers} worker(s)", file=sys.stderr, flush=True)
-            _demo_path(prof, job.category, workers=max(workers, int(prof["demos"]["workers"])))
+            _demo_path(prof, job.category, train_ids, workers=max(workers, int(prof["demos"]["workers"])))
             done.add(key)
 
 
-def _demo_path(prof: dict[str, Any], category: str, workers: int | None = None) -> Path:
+def _demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, workers: int | None = None) -> Path:
+    """The job's demo dataset, made on its training objects `train_ids` (the policy trains on
+    the same ones; None: the demo profile's own choice)."""
     try:
         from ilad_bench.demos import ensure_demos
     except ImportError as e:
         raise IladBenchError(f"not available yet: ilad_bench.demos.ensure_demos ({e})") from e
     d = prof["demos"]
-    # The demos are made on the job's training objects (the policy trains on the same ones).
-    train_ids = _object_ids(prof, category)[0]
     key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{hash_json(train_ids)[:8]}"
     with _lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
         return Path(
@@ -409,7 +409,7 @@ def _run_job(job: Job) -> dict[str, Any]:
 
     tasks = make_tasks(prof, cfg, job.category)
     train_task, test_task, test_ids = tasks["train"], tasks["test"], tasks["test_ids"]
-    demo_path = _demo_path(prof, job.category) if spec.needs_demos(cfg) else None
+    demo_path = _demo_path(prof, job.category, tasks["train_ids"]) if spec.needs_demos(cfg) else None
     atomic_write_json(
         run_dir / "provenance.json",
         provenance.collect(job.method, spec, assets=tasks["asset_hashes"],
