@@ -30,6 +30,40 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def merge_repeated(argv: Sequence[str], flags: Sequence[str]) -> list[str]:
+    """Join repeated multi-value options into one: `--set a=1 --set b=2` becomes `--set a=1 b=2`
+    (argparse, under tyro, would keep only the last occurrence and drop the rest without a word).
+    The values of every occurrence of a flag in `flags` (also `--flag=value`) go, in order, to its
+    first occurrence; a value is every token up to the next one that starts with `--`."""
+    argv = list(argv)
+    values: dict[str, list[str]] = {}
+    rest: list[str | tuple[str]] = []  # tuple(flag) marks where a merged flag goes
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        flag, eq, inline = tok.partition("=")
+        if tok == "--":
+            rest.extend(argv[i:])
+            break
+        if flag in flags:
+            if flag not in values:
+                values[flag] = []
+                rest.append((flag,))
+            if eq:
+                values[flag].append(inline)
+            i += 1
+            while i < len(argv) and not argv[i].startswith("--"):
+                values[flag].append(argv[i])
+                i += 1
+            continue
+        rest.append(tok)
+        i += 1
+    out: list[str] = []
+    for tok in rest:
+        out.extend([tok[0], *values[tok[0]]] if isinstance(tok, tuple) else [tok])
+    return out
+
+
 def resolve(target: str) -> Callable[[list[str]], int | None]:
     """Import a "module:function" target."""
     module_name, _, attr = target.partition(":")

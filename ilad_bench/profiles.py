@@ -56,6 +56,20 @@ def load_profile(name: str, overrides: Sequence[str] = ()) -> dict[str, Any]:
     return prof
 
 
+def for_method(prof: dict[str, Any], method: str) -> dict[str, Any]:
+    """The part of a resolved profile that one method's jobs see: the harness sections, the
+    method's own `[method.<name>]` section, and the overrides outside other methods' sections.
+
+    A job's config hash, its run folder's check and its results' label are built from this, so
+    `--set method.ilad.iterations=150` in a sweep of `rl ilad` leaves the RL jobs identical to a
+    plain RL run (reused, and in the same leaderboard row)."""
+    out = copy.deepcopy({k: v for k, v in prof.items() if k not in ("method", "overrides")})
+    out["method"] = {method: copy.deepcopy(prof["method"][method])} if method in prof.get("method", {}) else {}
+    out["overrides"] = [o for o in prof.get("overrides", [])
+                        if not o.startswith("method.") or o.startswith(f"method.{method}.")]
+    return out
+
+
 def profile_label(name: str, overrides: Sequence[str] = ()) -> str:
     """How results name their settings: the profile, plus the overrides when there are any
     (`quick + demos.num=20 method.rl.iterations=25`), so changed settings are never hidden."""

@@ -63,6 +63,9 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
     assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4")) == 0
     assert "skipped" in capsys.readouterr().err
     assert (rd / "eval_test.json").stat().st_mtime_ns == mtime
+    # an override of another method's section leaves this job's configuration alone: still skipped
+    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4", "method.ilad.iterations=7")) == 0
+    assert "skipped" in capsys.readouterr().err
     # the same folder with another configuration is refused, not mixed
     (rd / "eval_test.json").unlink()
     with pytest.raises(IladBenchError, match="different configuration"):
@@ -173,8 +176,12 @@ def test_two_methods_two_seeds_in_a_process_pool_then_table(tmp_path: Path, caps
     assert main[0] == "| Model | Bottle | Remote | Mug | Can | Camera | Average |"
     rows = {ln.split(" | ")[0][2:]: ln for ln in main[2:]}
     assert len(rows) == 2
-    assert {"toy", "toy_b (k0=0.5)"} <= set(rows)
-    cells = rows["toy"].strip("| ").split(" | ")
+    # each job carries only its own method's overrides, so the rows' settings differ and are shown
+    toy = next(r for r in rows if r.startswith("toy ["))
+    toy_b = next(r for r in rows if r.startswith("toy_b (k0=0.5) ["))
+    assert "method.toy.iterations=3" in toy and "toy_b" not in toy
+    assert "method.toy_b.gain0=0.5" in toy_b and "method.toy.iterations" not in toy_b
+    cells = rows[toy].strip("| ").split(" | ")
     assert len(cells) == 7 and "(n=2)" in cells[3] and cells[1] == "—" and cells[6] == "—"
 
 

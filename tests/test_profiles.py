@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from ilad_bench.errors import IladBenchError
-from ilad_bench.profiles import available_profiles, load_profile, method_config
+from ilad_bench.profiles import available_profiles, for_method, load_profile, method_config
 
 
 @pytest.mark.parametrize("name", ["smoke", "quick", "paper"])
@@ -43,6 +43,17 @@ def test_overrides_are_typed() -> None:
         load_profile("smoke", ["harness.eval_trials=many"])
     with pytest.raises(IladBenchError, match="expected bool"):
         load_profile("smoke", ["demos.grasp_pose=1"])
+
+
+def test_a_methods_view_of_a_profile_drops_the_other_methods_settings() -> None:
+    prof = load_profile("quick", ["harness.eval_trials=7", "method.ilad.iterations=150", "method.rl.iterations=90"])
+    rl = for_method(prof, "rl")
+    assert rl["overrides"] == ["harness.eval_trials=7", "method.rl.iterations=90"]
+    assert list(rl["method"]) == ["rl"] and rl["method"]["rl"]["iterations"] == 90
+    assert rl["harness"]["eval_trials"] == 7 and rl["demos"] == prof["demos"]
+    assert for_method(prof, "my_plugin")["method"] == {}
+    rl["harness"]["eval_trials"] = 1  # a copy: the sweep's profile is left as it was
+    assert prof["harness"]["eval_trials"] == 7 and "ilad" in prof["method"]
 
 
 def test_unknown_keys_list_the_valid_ones() -> None:

@@ -11,6 +11,7 @@ from typing import Literal
 import tyro
 
 from ilad_bench import paths
+from ilad_bench.cli import merge_repeated
 from ilad_bench.errors import IladBenchError
 
 
@@ -36,7 +37,8 @@ class RunConfig:
     demos: int | None = None
     """Demonstrations per category (100, or 1000 = "large"); same as --set demos.num=N."""
     set: tuple[str, ...] = ()
-    """Overrides section.key=value, e.g. harness.eval_trials=20 or method.ilad.joint_learning_interval=20."""
+    """Overrides section.key=value, e.g. harness.eval_trials=20 or method.ilad.joint_learning_interval=20
+    (several after one --set, or --set repeated)."""
     executor: Literal["local", "ray"] = "local"
     """local: a process pool on this machine; ray: Ray tasks on a cluster (pip install ilad-bench[ray])."""
     workers: int | None = None
@@ -49,10 +51,14 @@ class RunConfig:
     """Print the main table of everything finished under --out at the end."""
 
 
+#: Options that take several values; given twice (`--set a=1 --set b=2`) they add up.
+MULTI_VALUE_FLAGS = ("--method", "--category", "--seed", "--set")
+
+
 def make_jobs(cfg: RunConfig, command: str = "") -> list:
     """The jobs of a run command (validates methods, categories, profile and overrides)."""
     from ilad_bench.harness.job import Job, build_config, check_categories, resolve_method
-    from ilad_bench.profiles import load_profile
+    from ilad_bench.profiles import for_method, load_profile
 
     overrides = list(cfg.set)
     if cfg.demos is not None:
@@ -62,11 +68,14 @@ def make_jobs(cfg: RunConfig, command: str = "") -> list:
     seeds = list(cfg.seed) if cfg.seed else list(range(cfg.seeds))
     if not seeds:
         raise IladBenchError("no seeds: give --seeds N (N >= 1) or --seed S ...")
+    scoped = {}
     for m in cfg.method:
-        build_config(resolve_method(m), prof)  # fail fast on unknown methods or fields
+        spec = resolve_method(m)
+        build_config(spec, prof)  # fail fast on unknown methods or fields
+        scoped[m] = for_method(prof, spec.name)  # each job sees only its own method's settings
     out = cfg.out if cfg.out is not None else paths.runs_dir() / prof["profile"]
     # seed-major order: the first jobs of a sweep cover every method
-    return [Job(method=m, category=c, seed=s, profile=prof, out=str(Path(out).resolve()), command=command)
+    return [Job(method=m, category=c, seed=s, profile=scoped[m], out=str(Path(out).resolve()), command=command)
             for s in seeds for c in cats for m in cfg.method]
 
 
@@ -74,7 +83,7 @@ def main(argv: list[str]) -> int:
     """Run the sweep; exit 1 when a job failed."""
     from ilad_bench.harness.executors import run_jobs
 
-    cfg = tyro.cli(RunConfig, args=argv, prog="ilad-bench run")
+    cfg = tyro.cli(RunConfig, args=merge_repeated(argv, MULTI_VALUE_FLAGS), prog="ilad-bench run")
     command = shlex.join(["ilad-bench", "run", *argv])
     jobs = make_jobs(cfg, command)
     print(f"{len(jobs)} job(s): {', '.join(cfg.method)} x {len({j.category for j in jobs})} categories x "
