@@ -215,6 +215,44 @@ def test_spec_validation():
     assert chosen.config() != DemoSpec(CATEGORY, 2, profile="smoke").config()
     with pytest.raises(IladBenchError, match="not .* train objects"):
         DemoSpec(CATEGORY, 2, objects=("no-such-object",)).object_ids()
+    # what CEM executes: the default keeps the earlier datasets' names and hashes
+    with pytest.raises(IladBenchError, match="execute mode.*best.*mean"):
+        DemoSpec(CATEGORY, 2, execute="median")
+    mean = DemoSpec(CATEGORY, 2, profile="smoke", execute="mean")
+    assert mean.name == "bottle-train-cem-mean-2" and DemoSpec(CATEGORY, 2, profile="smoke").name == "bottle-train-cem-2"
+    assert "execute" not in cpu.config()["spec"] and "execute" not in cpu.config()["profile"]["cem"]
+    assert mean.config()["spec"]["execute"] == "mean"
+
+
+def test_cem_executing_the_elite_mean_changes_less_from_step_to_step():
+    """Only the K-th state enters the cost (as in the paper's objective), so a sample's first
+    action is barely constrained. Executing the refit elite mean (and warm-starting from it) makes
+    consecutive executed actions closer than executing the best sample; both head for the goal."""
+    from ilad_bench.demos.cem import CEMConfig, CEMPlanner
+
+    target = torch.tensor([0.5, -0.3, 0.2])
+
+    class SumSim:  # the "keypoint" is the sum of the K actions' first three components
+        def rollout(self, state, actions):
+            a = torch.as_tensor(actions, dtype=torch.float32)
+            return a[:, :, :3].sum(1)[:, None, :], torch.zeros(a.shape[0], 3)
+
+    def cost(kp, obj):
+        return ((kp[:, 0] - target) ** 2).sum(-1)
+
+    change, heading = {}, {}
+    for execute in ("best", "mean"):
+        cfg = CEMConfig(samples=24, elites=4, horizon=3, iterations=2, execute=execute)  # the smoke settings
+        runs = []
+        for seed in range(5):
+            planner = CEMPlanner(SumSim(), cost, 4, cfg, np.random.default_rng(seed))
+            runs.append(np.stack([planner.act({})[0] for _ in range(20)]))
+        change[execute] = float(np.mean([np.abs(np.diff(a, axis=0)).mean() for a in runs]))
+        heading[execute] = float(np.dot(np.concatenate(runs).mean(0)[:3], target.numpy()))
+    assert change["mean"] < 0.85 * change["best"]
+    assert heading["best"] > 0 and heading["mean"] > 0
+    with pytest.raises(IladBenchError, match="execute mode"):
+        CEMConfig(execute="median")
 
 
 def test_lean_rollout_matches_maniskill_control_step():

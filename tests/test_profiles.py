@@ -16,7 +16,7 @@ def test_shipped_profiles_have_the_harness_fields(name: str) -> None:
     assert prof["profile"] == name
     for key in ("factory", "backend", "obs_mode", "num_envs", "train_objects", "test_objects", "build_assets"):
         assert key in prof["task"]
-    for key in ("num", "planner", "grasp_pose", "delta", "profile", "workers"):
+    for key in ("num", "planner", "grasp_pose", "delta", "execute", "profile", "workers"):
         assert key in prof["demos"]
     for key in ("eval_trials", "eval_train_trials", "eval_every", "eval_seed", "torch_threads", "keep_checkpoints"):
         assert key in prof["harness"]

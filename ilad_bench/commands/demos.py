@@ -31,6 +31,8 @@ class Generate:
     """Ablation: plan on the palm-to-object distance instead of the target grasp."""
     delta: float = 0.06
     """Stop when the objective is below this (paper: 0.06; ablation: 0.1)."""
+    execute: Literal["best", "mean"] = "best"
+    """What CEM-MPC executes each step: the lowest-cost sample, or the refit elite mean (smoother)."""
     profile: Literal["smoke", "quick", "paper"] = "quick"
     """Planner and grasp-synthesis settings (paper = 200 samples, 10 elites, horizon 5)."""
     split: Literal["train", "test"] = "train"
@@ -78,7 +80,7 @@ def run_generate(cfg: Generate) -> int:
 
     path = ensure_demos(cfg.category, cfg.num, planner=cfg.planner, grasp_pose=not cfg.no_grasp_pose, delta=cfg.delta,
                         profile=cfg.profile, workers=cfg.workers, out=cfg.out, split=cfg.split, seed=cfg.seed, progress=True,
-                        object_ids=cfg.objects, backend=cfg.backend)
+                        object_ids=cfg.objects, backend=cfg.backend, execute=cfg.execute)
     print(path)
     return 0
 

@@ -32,16 +32,18 @@ def ensure_demos(
     progress: bool = False,
     object_ids: Sequence[str] | None = None,
     backend: str = "physx_cpu",
+    execute: str = "best",
 ) -> Path:
     """Return the path of the dataset `{category}-{split}-{planner label}-{num}` (.h5), making it
     first if missing; an interrupted generation resumes where it stopped. `profile` is a demo
     profile of `ilad_bench.demos.generate.PROFILES` (smoke, quick, paper); `object_ids` picks the
     objects (default: the profile's first objects of the split); `backend` where the CEM candidates
-    are simulated (physx_cpu, or physx_cuda: batched on the GPU)."""
+    are simulated (physx_cpu, or physx_cuda: batched on the GPU); `execute` what CEM-MPC executes
+    ("best": the lowest-cost sample, "mean": the refit elite mean; see `ilad_bench.demos.cem`)."""
     from ilad_bench.demos.generate import DemoSpec, generate
 
     spec = DemoSpec(category, int(num), planner, bool(grasp_pose), float(delta), profile, split, int(seed),
-                    tuple(object_ids or ()), backend)
+                    tuple(object_ids or ()), backend, execute)
     return generate(spec, out=out, workers=workers, progress=progress)
 
 

@@ -10,6 +10,15 @@ lowest-cost ones, repeat a few iterations; execute the first action of the best 
 replan from the new state warm-started with the shifted plan; stop when the cost of the
 executed state is below delta (0.06).
 
+What is executed: the paper says "update mu and sigma with these candidates, repeat, and use MPC
+to execute the planned trajectories". `execute="best"` (the default, what the suite has always
+done) takes the lowest-cost sample; `execute="mean"` takes the refit elite mean mu, the plan the
+Gaussian converged to. Only the K-th state enters the cost, so a sample's first action is barely
+constrained, and the demos' actions are noisy (bottle datasets, smoke and paper settings alike:
+per-dimension std 0.57-0.62, lag-1 autocorrelation 0.04-0.16). The mean helps only in part (on a
+toy sum-of-actions cost, 15-25% less change between consecutive actions; see tests/test_demos.py),
+since every step samples afresh at `init_std`.
+
 The "w/o grasp poses" ablation (Tab. 3) swaps the first term for the palm-to-object distance,
 counted once per keypoint (x17) so that the same delta means the same distance scale as the
 grasp term; a plain ||palm - p||^2 is below 0.06 already at the task's start (palm 0.22 m above
@@ -24,8 +33,12 @@ from typing import Callable, Protocol
 import numpy as np
 import torch
 
+from ilad_bench.errors import unknown_choice
+
 #: The object-motion weight lambda of the paper's objective.
 LAMBDA = 10.0
+#: What CEM-MPC executes each step (see the module docstring).
+EXECUTE = ("best", "mean")
 
 
 @dataclasses.dataclass
@@ -52,6 +65,12 @@ class CEMConfig:
     """Give up (failed attempt) after this many executed actions."""
     patience: int = 12
     """Give up when the executed cost has not improved by 2% for this many steps."""
+    execute: str = "best"
+    """Executed plan: "best" (the lowest-cost sample) or "mean" (the refit elite mean)."""
+
+    def __post_init__(self) -> None:
+        if self.execute not in EXECUTE:
+            raise unknown_choice("CEM execute mode", self.execute, EXECUTE)
 
 
 class RolloutSim(Protocol):
@@ -100,7 +119,8 @@ class CEMPlanner:
         self.sim_steps = 0
 
     def act(self, state: dict) -> tuple[np.ndarray, float]:
-        """Plan from `state`; return the first action of the best sequence and its predicted cost."""
+        """Plan from `state`; return the first action of the executed plan (the best sequence, or
+        the refit mean with `execute="mean"`) and the lowest predicted cost among the samples."""
         c = self.cfg
         mean = self.mean.copy()
         std = np.full_like(mean, c.init_std)
@@ -116,6 +136,7 @@ class CEMPlanner:
             mean, std = elite.mean(0), np.maximum(elite.std(0), c.min_std)
             if costs[order[0]] < best_cost:
                 best_cost, best_seq = float(costs[order[0]]), seqs[order[0]].copy()
-        # warm start: the best plan shifted by one step, last action repeated
-        self.mean = np.concatenate([best_seq[1:], best_seq[-1:]], 0)
-        return best_seq[0].astype(np.float32), best_cost
+        plan = best_seq if c.execute == "best" else np.clip(mean, -1.0, 1.0)
+        # warm start: the executed plan shifted by one step, last action repeated
+        self.mean = np.concatenate([plan[1:], plan[-1:]], 0)
+        return plan[0].astype(np.float32), best_cost

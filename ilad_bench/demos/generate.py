@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from ilad_bench import paths
-from ilad_bench.demos.cem import CEMConfig, CEMPlanner, grasp_cost, palm_cost
+from ilad_bench.demos.cem import EXECUTE, CEMConfig, CEMPlanner, grasp_cost, palm_cost
 from ilad_bench.demos.rrt import RRTConfig, rrt_plan, track_action
 from ilad_bench.demos.synthesis import SynthesisConfig
 from ilad_bench.demos.validate import ValidationConfig
@@ -98,12 +98,16 @@ class DemoSpec:
     The harness passes its job's training objects, so the demos cover what the policy trains on."""
     backend: str = "physx_cpu"
     """Where CEM candidates are simulated: physx_cpu (one after another) or physx_cuda (batched)."""
+    execute: str = "best"
+    """What CEM-MPC executes: "best" (lowest-cost sample) or "mean" (refit elite mean); see `cem`."""
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
             raise unknown_choice("planner", self.planner, PLANNERS)
         if self.backend not in BACKENDS:
             raise unknown_choice("backend", self.backend, BACKENDS)
+        if self.execute not in EXECUTE:
+            raise unknown_choice("CEM execute mode", self.execute, EXECUTE)
         if self.planner == "rrt" and not self.grasp_pose:
             raise IladBenchError("--planner rrt plans toward the target grasp; it cannot be combined with --no-grasp-pose")
         if self.num < 1:
@@ -116,6 +120,7 @@ class DemoSpec:
     def label(self) -> str:
         """Planner label of the name: cem, cem-nograsp, cem-d0.1, rrt, ..."""
         s = self.planner + ("" if self.grasp_pose else "-nograsp")
+        s += "" if self.execute == "best" or self.planner != "cem" else f"-{self.execute}"
         return s + ("" if math.isclose(self.delta, 0.06) else f"-d{self.delta:g}")
 
     @property
@@ -131,9 +136,13 @@ class DemoSpec:
         # friction do not replay in today's task (v2: object friction 1.5/1.0 came in).
         physics = {"settings": PhysicsSettings().settle_key(), "object_friction": list(OBJECT_FRICTION)}
         spec = dataclasses.asdict(self)
-        if spec["backend"] == "physx_cpu":  # the default leaves the hash of earlier datasets alone
-            del spec["backend"]
-        return {"spec": spec, "profile": dataclasses.asdict(get_profile(self.profile)),
+        for key, default in (("backend", "physx_cpu"), ("execute", "best")):
+            if spec[key] == default:  # defaults leave the hash of earlier datasets alone
+                del spec[key]
+        profile = dataclasses.asdict(get_profile(self.profile))
+        if profile["cem"]["execute"] == "best":
+            del profile["cem"]["execute"]
+        return {"spec": spec, "profile": profile,
                 "object_ids": self.object_ids(), "physics": physics, "v": 2}
 
     def object_ids(self) -> list[str]:
@@ -171,7 +180,7 @@ class DemoWorker:
             rollout_sims.require_physx_gpu()  # before the first CPU scene of the process
         self.spec = spec
         self.profile = get_profile(spec.profile)
-        self.cem_cfg = dataclasses.replace(self.profile.cem, delta=spec.delta)
+        self.cem_cfg = dataclasses.replace(self.profile.cem, delta=spec.delta, execute=spec.execute)
         self.ids = spec.object_ids()
         self.env = rollout_sims.make_task_env(spec.category, self.ids, spec.split)
         self.plan_env = None

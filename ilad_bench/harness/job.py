@@ -282,11 +282,11 @@ def _demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None,
     except ImportError as e:
         raise IladBenchError(f"not available yet: ilad_bench.demos.ensure_demos ({e})") from e
     d = prof["demos"]
-    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{hash_json(train_ids)[:8]}"
+    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{d.get('execute', 'best')}-{hash_json(train_ids)[:8]}"
     with _lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
         return Path(
             ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
-                         delta=float(d["delta"]), profile=d["profile"],
+                         delta=float(d["delta"]), profile=d["profile"], execute=str(d.get("execute", "best")),
                          workers=int(d["workers"]) if workers is None else workers, object_ids=train_ids)
         )
 

@@ -81,7 +81,7 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
                 from ilad_bench.demos import ensure_demos, load_dataset
 
                 d = prof["demos"]
-                path = ensure_demos(cfg.category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]), delta=float(d["delta"]), profile=d["profile"], workers=int(d["workers"]))
+                path = ensure_demos(cfg.category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]), delta=float(d["delta"]), profile=d["profile"], workers=int(d["workers"]), execute=str(d.get("execute", "best")))
                 demo_cache.append(load_dataset(path))
         return demo_cache[0]
 
