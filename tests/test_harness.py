@@ -66,6 +66,22 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
     # an override of another method's section leaves this job's configuration alone: still skipped
     assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4", "method.ilad.iterations=7")) == 0
     assert "skipped" in capsys.readouterr().err
+    # a folder written before the hash rules changed (every method's section stored, no
+    # demos.execute, another hash) is still recognized as the same configuration
+    import json
+
+    from ilad_bench.harness.leaderboard import settings_hash
+
+    cfg_file = rd / "config.json"
+    before = settings_hash(rd)
+    old = json.loads(cfg_file.read_text())
+    old["profile"]["method"]["ilad"] = {"iterations": 7}
+    del old["profile"]["demos"]["execute"]
+    old["config_hash"] = "0" * 64
+    cfg_file.write_text(json.dumps(old))
+    assert settings_hash(rd) == before
+    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4")) == 0
+    assert "skipped" in capsys.readouterr().err
     # the same folder with another configuration is refused, not mixed
     (rd / "eval_test.json").unlink()
     with pytest.raises(IladBenchError, match="different configuration"):

@@ -16,7 +16,8 @@ from ilad_bench.io import atomic_write_json, read_json
 def _write(root: Path, method: str, variant: str, label: str, cat: str, seed: int, s_end: float, s_once: float,
            profile: str = "quick", lifted: float | None = None) -> Path:
     rd = root / (method + ("-" + variant.replace(" ", "") if variant else "")) / cat / f"seed{seed}"
-    atomic_write_json(rd / "config.json", {"method": method, "label": label, "category": cat, "seed": seed})
+    atomic_write_json(rd / "config.json", {"method": method, "label": label, "category": cat, "seed": seed,
+                                           "profile": {"profile": profile, "demos": {"num": 20}, "method": {}, "overrides": []}})
     atomic_write_json(rd / "provenance.json", {
         "git": {"revision": "0" * 40, "dirty": False}, "versions": {"torch": "x"}, "plugin": {"method": method},
         "machine": {"host": "testhost", "cpus": 2}, "assets": None, "demos": None})
@@ -156,7 +157,7 @@ def test_leaderboard_refuses_to_mix_settings_in_one_row(tmp_path: Path) -> None:
         _write(old, "rl", "", "RL", "bottle", seed, 0.1, 0.2)
     rd = _write(new, "rl", "", "RL", "bottle", 0, 0.5, 0.6, lifted=0.75)
     cfg = read_json(rd / "config.json")
-    atomic_write_json(rd / "config.json", {**cfg, "profile": {"method.rl": {"init_log_std": -1.0}}})  # a changed profile
+    atomic_write_json(rd / "config.json", {**cfg, "profile": {**cfg["profile"], "method": {"rl": {"init_log_std": -1.0}}}})  # a changed profile
     leaderboard.add([old], root=board)
     path = leaderboard.file_for("rl", "", "quick", board)
     with pytest.raises(Exception, match="other settings.*--replace"):

@@ -31,7 +31,7 @@ from ilad_bench.harness import provenance
 from ilad_bench.harness.evaluate import evaluate
 from ilad_bench.harness.store import FileCheckpointStore, MetricsLogger
 from ilad_bench.io import atomic_write_json, atomic_write_text, hash_json, read_json
-from ilad_bench.profiles import method_config
+from ilad_bench.profiles import for_method, method_config
 
 #: Table names of the built-in methods (paper Tab. 1); a plugin is shown by its name.
 DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD"}
@@ -348,12 +348,38 @@ def _fmt_s(s: float) -> str:
 NOT_HASHED = {"harness": ("progress_every_s", "torch_threads", "keep_checkpoints"), "demos": ("workers",)}
 
 
+#: Settings added after results existed, with the value every earlier run had: left out of the
+#: hashes at that value, so earlier run folders and leaderboard rows keep theirs.
+NEW_DEFAULTS = {"demos": {"execute": "best"}}
+
+
+def settings_view(config: dict[str, Any]) -> dict[str, Any]:
+    """A run's resolved config as the hashes see it: the profile cut to the run's own method
+    (`profiles.for_method`; earlier runs stored every method's section) and the `NEW_DEFAULTS`
+    left out at their default value."""
+    prof = for_method(config["profile"], config["method"])
+    for section, defaults in NEW_DEFAULTS.items():
+        for k, v in defaults.items():
+            if prof.get(section, {}).get(k, v) == v:
+                prof.get(section, {}).pop(k, None)
+    return {**{k: v for k, v in config.items() if k != "config_hash"}, "profile": prof}
+
+
 def _result_relevant(config: dict[str, Any]) -> dict[str, Any]:
-    prof = {k: (dict(v) if isinstance(v, dict) else v) for k, v in config["profile"].items() if k != "overrides"}
+    view = settings_view(config)
+    prof = {k: v for k, v in view["profile"].items() if k != "overrides"}
     for section, keys in NOT_HASHED.items():
         for k in keys:
             prof.get(section, {}).pop(k, None)
-    return {**config, "profile": prof}
+    return {**view, "profile": prof}
+
+
+def _rehash(config: dict[str, Any]) -> str | None:
+    """The config hash of a stored config.json under today's rules (None if it is malformed)."""
+    try:
+        return hash_json(_result_relevant(config))
+    except (KeyError, TypeError, AttributeError):
+        return None
 
 
 def run_job(job: Job) -> dict[str, Any]:
@@ -388,7 +414,8 @@ def _run_job(job: Job) -> dict[str, Any]:
             old = read_json(cfg_file)
         except ValueError:
             old = None
-        if old is not None and old.get("config_hash") != config_hash:
+        # re-hashed from its content: folders written before a hash change are still recognized
+        if old is not None and config_hash not in (old.get("config_hash"), _rehash(old)):
             raise IladBenchError(
                 f"{run_dir} holds a run with a different configuration; use another --out, or delete the folder to restart it"
             )

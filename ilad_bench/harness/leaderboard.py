@@ -50,7 +50,13 @@ def settings_hash(run_dir: Path) -> str:
         config = read_json(Path(run_dir) / "config.json")
     except (OSError, ValueError) as e:
         raise IladBenchError(f"{run_dir}: no readable config.json ({e})") from e
-    return hash_json({k: v for k, v in config.items() if k not in ("seed", "category", "config_hash")})
+    from ilad_bench.harness.job import settings_view
+
+    try:
+        view = settings_view(config)
+    except (KeyError, TypeError, AttributeError) as e:
+        raise IladBenchError(f"{run_dir}: config.json lacks {e} (not a run folder of this suite?)") from e
+    return hash_json({k: v for k, v in view.items() if k not in ("seed", "category")})
 
 
 def _entry(r: results_mod.Result) -> dict[str, Any]:
