@@ -270,11 +270,11 @@ def prepare_shared(jobs: list["Job"], workers: int = 1) -> None:
         if needs:
             print(f"preparing demos for {job.category} ({prof['demos']['num']}, {prof['demos']['planner']}) "
                   f"with {workers} worker(s)", file=sys.stderr, flush=True)
-            _demo_path(prof, job.category, train_ids, workers=max(workers, int(prof["demos"]["workers"])))
+            demo_path(prof, job.category, train_ids, workers=max(workers, int(prof["demos"]["workers"])))
             done.add(key)
 
 
-def _demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, workers: int | None = None) -> Path:
+def demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, workers: int | None = None) -> Path:
     """The job's demo dataset, made on its training objects `train_ids` (the policy trains on
     the same ones; None: the demo profile's own choice)."""
     try:
@@ -436,11 +436,11 @@ def _run_job(job: Job) -> dict[str, Any]:
 
     tasks = make_tasks(prof, cfg, job.category)
     train_task, test_task, test_ids = tasks["train"], tasks["test"], tasks["test_ids"]
-    demo_path = _demo_path(prof, job.category, tasks["train_ids"]) if spec.needs_demos(cfg) else None
+    demos_file = demo_path(prof, job.category, tasks["train_ids"]) if spec.needs_demos(cfg) else None
     atomic_write_json(
         run_dir / "provenance.json",
         provenance.collect(job.method, spec, assets=tasks["asset_hashes"],
-                           demos=None if demo_path is None else {"path": str(demo_path), "sha256": provenance.hash_path(demo_path)}),
+                           demos=None if demos_file is None else {"path": str(demos_file), "sha256": provenance.hash_path(demos_file)}),
     )
 
     store0 = FileCheckpointStore(run_dir, keep=int(h["keep_checkpoints"]))
@@ -485,7 +485,7 @@ def _run_job(job: Job) -> dict[str, Any]:
 
     device = "cuda" if str(prof["task"]["backend"]).startswith("physx_cuda") else "cpu"
     ctx = MethodContext(task=train_task, seed=job.seed, rng=rng, logger=logger, checkpoints=store, run_dir=run_dir,
-                        load_demos=(lambda: _load_demos(demo_path)) if demo_path is not None else None,
+                        load_demos=(lambda: _load_demos(demos_file)) if demos_file is not None else None,
                         report=report, device=device)
     try:
         done_file = run_dir / "train_done.json"

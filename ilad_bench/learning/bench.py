@@ -78,11 +78,10 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
             if cfg.demos == "scripted":
                 demo_cache.append(record_scripted_demos(task, int(prof["demos"]["num"]), num_envs=int(prof["task"]["num_envs"]) or 1, seed=cfg.seed, steps=cfg.demo_steps))
             else:
-                from ilad_bench.demos import ensure_demos, load_dataset
+                from ilad_bench.demos import load_dataset
+                from ilad_bench.harness.job import demo_path
 
-                d = prof["demos"]
-                path = ensure_demos(cfg.category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]), delta=float(d["delta"]), profile=d["profile"], workers=int(d["workers"]), execute=str(d.get("execute", "best")))
-                demo_cache.append(load_dataset(path))
+                demo_cache.append(load_dataset(demo_path(prof, cfg.category, None)))  # the profile's own objects
         return demo_cache[0]
 
     out: dict[str, Any] = {
