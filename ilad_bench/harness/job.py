@@ -282,11 +282,12 @@ def demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, 
     except ImportError as e:
         raise IladBenchError(f"not available yet: ilad_bench.demos.ensure_demos ({e})") from e
     d = prof["demos"]
-    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{d.get('execute', 'best')}-{hash_json(train_ids)[:8]}"
+    execute = str(d.get("execute", NEW_DEFAULTS["demos"]["execute"]))  # profiles of earlier runs lack it
+    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{execute}-{hash_json(train_ids)[:8]}"
     with _lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
         return Path(
             ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
-                         delta=float(d["delta"]), profile=d["profile"], execute=str(d.get("execute", "best")),
+                         delta=float(d["delta"]), profile=d["profile"], execute=execute,
                          workers=int(d["workers"]) if workers is None else workers, object_ids=train_ids)
         )
 
