@@ -6,9 +6,11 @@ category, `ILADRelocate{Bottle,Remote,Mug,Can,Camera}-v1`, by `register_envs()` 
 `ilad_bench.tasks.register_tasks()` calls).
 
 Timing. Control at 20 Hz (5 physics substeps of 10 ms), horizon 100 steps = 5 s of simulated
-time. The authors run 100 Hz x 200 steps (2 s) with absolute joint targets on Adroit; we use
-bounded joint deltas instead (2 cm, 0.1 rad, 0.2 rad per step at action 1, see
-`agents.floating_allegro`), as the SAPIEN relatives (DexPoint, DexArt: 20 Hz x 200) do. At the
+time. The authors run 100 Hz x 200 steps (2 s) with absolute joint targets on Adroit. The default
+control mode (interface v2, `agents.floating_allegro.CONTROL_MODE`) gives the fingers absolute
+targets over their limits, as the authors and DexPoint do, and moves the base by bounded deltas
+(2 cm, 0.1 rad per step at action 1), as DexPoint's palm velocity; interface v1 (all deltas) is
+`pd_joint_delta_pos`. At the
 base's top speed of 0.4 m/s, the longest motion of the task, hand start to the far side of the
 object range (~0.35 m), then the object to the farthest goal (~0.45 m), takes 2 s; closing the
 fingers takes ~0.5 s: 5 s leaves the policy more than twice the minimum time while keeping an
@@ -540,7 +542,27 @@ class ILADRelocateEnv(BaseEnv):
                     raise IladBenchError("the state was saved with other objects in these parallel scenes; restore it into an env made with the same objects and seed")
             self.goal_site.set_pose(Pose.create_from_pq(self.goal_pos))
         super().set_state_dict(state, env_idx)
+        if "controller" in state:  # ManiSkill restores only the sim: the v2 finger filter's last command too
+            self._set_controller_state(state["controller"], env_idx)
         self._sleep_parked()
+
+    def _set_controller_state(self, saved: dict, env_idx: torch.Tensor | None) -> None:
+        """Restore the controllers' state (all environments, or the rows `env_idx`)."""
+        ctrl = self.agent.controller
+        subs = getattr(ctrl, "controllers", None) or {None: ctrl}
+        for uid, c in subs.items():
+            part = saved.get(uid, {}) if uid is not None else saved
+            if not part:
+                continue
+            now = c.get_state()
+            for key, value in part.items():
+                v = torch.as_tensor(value, device=self.device, dtype=torch.float32).reshape(-1, now[key].shape[-1])
+                if env_idx is None:
+                    now[key] = v.expand_as(now[key]).clone()
+                else:
+                    now[key] = now[key].clone()
+                    now[key][env_idx] = v
+            c.set_state(now)
 
 
 def register_envs() -> None:

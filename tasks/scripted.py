@@ -4,8 +4,9 @@ close, lift (and optionally carry to the goal). It exists for the physics sanity
 
 Two grasps: "top" (palm down, fingers across a lying object's long axis, the object under the
 middle phalanges) and "side" (palm facing +y, fingers wrapping around an upright object).
-`ScriptedGrasp(env).act()` returns normalized `pd_joint_delta_pos` actions (B, 22) that drive
-the joints towards per-phase targets; call it once per control step.
+`ScriptedGrasp(env).act()` returns normalized actions (B, 22) of the env's control mode that
+drive the joints towards per-phase targets; call it once per control step. (Open loop; the
+closed-loop oracle that carries to the goal is `ilad_bench.tasks.oracle`.)
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ class ScriptedGrasp:
         closed = CLOSED_FINGERS if self.closed_fingers is None else self.closed_fingers
         self.closed = torch.tensor([closed.get(n, 0.0) for n in names[6:]], device=dev)
         self.open = u.initial_hand_qpos()[0, 6:].to(dev)
-        self.delta = torch.tensor([fa.DELTA_TRANSLATION] * 3 + [fa.DELTA_ROTATION] * 3 + [fa.DELTA_FINGER] * 16, device=dev)
+        self.delta = torch.as_tensor(fa.delta_scale(), dtype=torch.float32, device=dev)
         self.root = u.agent.robot.pose.p[0].to(dev)
         self.plan = None
 
@@ -133,6 +134,8 @@ class ScriptedGrasp:
                 palm = p["palm"] + (u.goal_pos - p["obj"])
         target = torch.cat([palm - self.root - p["palm_off"], p["euler"], fingers], dim=1)
         self.step += 1
+        if u.agent.control_mode != fa.LEGACY_CONTROL_MODE:  # v2: the finger lead limit bounds the squeeze
+            return fa.joint_targets_to_action(target, qpos, u.agent.control_mode)
         gain = torch.ones(fa.NUM_DOF, device=u.device)
         if t >= a2:
             gain[6:] = self.squeeze  # saturate the finger drives near the closed targets: squeeze

@@ -120,10 +120,96 @@ def test_bad_dataset_inputs(smoke, tmp_path):
 def test_demos_info_cli(smoke, capsys):
     from ilad_bench.commands.demos import main
 
-    assert main(["info", str(smoke["path"]), "--json"]) == 0
+    assert main(["info", str(smoke["path"]), "--json", "--lift-steps", "10"]) == 0
     stats = json.loads(capsys.readouterr().out)
     assert stats["demos"] == 2 and stats["env_id"] == "ILADRelocateBottle-v1"
     assert 0 < stats["reach_rate"] <= 1
+    assert stats["closing"] == {"close_steps": 12, "hold_steps": 5, "squeeze": 0.3}
+    assert 0 < stats["end_palm_object_m_median"] < 0.5 and 0 <= stats["end_finger_error_rad_mean"] < 1.0
+    assert 0 <= stats["end_touching_rate"] <= 1
+    assert stats["liftability_demos"] == 2 and stats["liftability_steps"] == 10
+    for key in ("liftability", "lifted_rate", "liftability_oracle_grip", "lifted_rate_oracle_grip"):
+        assert 0 <= stats[key] <= 1
+    assert main(["info", str(smoke["path"]), "--json", "--no-liftability"]) == 0
+    assert "liftability" not in json.loads(capsys.readouterr().out)
+
+
+def test_demo_ends_in_a_closing_phase(smoke, tmp_path):
+    """A demo reaches delta, then closes toward the target grasp and holds: its last actions'
+    finger part aims at the grasp's fingers pushed past it, and it ends more closed than the same
+    attempt without the closing phase (which ends at delta, as before)."""
+    from ilad_bench.demos import load_dataset
+    from ilad_bench.demos.generate import DemoSpec, DemoWorker, closing_targets
+    from ilad_bench.demos.validate import _flex_mask
+    from ilad_bench.tasks.agents import floating_allegro as fa
+    from ilad_bench.tasks.relocate import state_slices
+
+    spec = smoke["spec"]
+    ds = load_dataset(smoke["path"])
+    ep = ds.episodes[0]
+    hand, flex = state_slices()["hand_qpos"], _flex_mask()
+    with h5py.File(smoke["path"], "r") as f:
+        g = f[f"traj_{ep['episode_id']}"]
+        actions, target, last = g["actions"][:], g["target_qpos"][:], g["obs/state"][-1][hand]
+        assert len(g["touching"]) == len(actions)
+    assert ep["final_cost"] < spec.delta and ep["reach_steps"] + spec.close_steps + spec.hold_steps == len(actions)
+    _, fingers = closing_targets(target, spec.squeeze)
+    lim = fa.joint_limits()[6:]
+    aim = np.clip((fingers - lim.mean(1)) / ((lim[:, 1] - lim[:, 0]) / 2), -1, 1)
+    np.testing.assert_allclose(actions[-1, 6:], aim, atol=1e-5)  # fingers: absolute targets (v2)
+    np.testing.assert_allclose(actions[-spec.hold_steps:, :6], 0, atol=1e-6)  # holding: base still
+    w = DemoWorker(DemoSpec(CATEGORY, 2, profile="smoke", close_steps=0, hold_steps=0))
+    try:
+        rec = w.attempt(ep["attempt"], tmp_path)
+    finally:
+        w.close()
+    assert rec["status"] == "ok" and rec["steps"] == rec["reach_steps"]
+    with h5py.File(tmp_path / f"attempt-{ep['attempt']:05d}.h5", "r") as f:
+        open_last = f["traj_0/obs/state"][-1][hand]
+    assert last[6:][flex].mean() > open_last[6:][flex].mean()
+
+
+def test_closing_targets():
+    """Closing targets: the grasp's fingers plus the squeeze on the flexion joints (within the
+    limits) and its base; without a grasp the scripted closed fingers and the base held. The
+    base target is the Euler triple nearest the hand's."""
+    from ilad_bench.demos.generate import closing_targets, nearest_base_target
+    from ilad_bench.demos.sim import _euler_alternative
+    from ilad_bench.demos.validate import _flex_mask
+    from ilad_bench.tasks.agents import floating_allegro as fa
+    from ilad_bench.tasks.scripted import CLOSED_FINGERS
+
+    lim = fa.joint_limits()
+    target = np.concatenate([[0.1, 0.0, -0.1, 0.2, -0.3, 0.4], lim[6:].mean(1)]).astype(np.float32)
+    target[6 + int(np.flatnonzero(_flex_mask())[0])] = lim[6 + int(np.flatnonzero(_flex_mask())[0]), 1]  # at its limit
+    base, fingers = closing_targets(target, 0.3)
+    np.testing.assert_allclose(base, target[:6])
+    expect = np.minimum(target[6:] + 0.3 * _flex_mask(), lim[6:, 1])
+    np.testing.assert_allclose(fingers, expect, atol=1e-6)
+    base, fingers = closing_targets(np.full(22, np.nan, np.float32), 0.3)
+    assert base is None and fingers.tolist() == pytest.approx([CLOSED_FINGERS[n] for n in fa.FINGER_JOINT_NAMES])
+    t = torch.tensor([0.1, 0.0, -0.1, 0.2, -0.3, 0.4])
+    near = nearest_base_target(t, _euler_alternative(t) + 0.01)  # the hand sits on the other triple
+    np.testing.assert_allclose(near.numpy(), _euler_alternative(t).numpy(), atol=1e-6)
+    np.testing.assert_allclose(nearest_base_target(t, t + 0.01).numpy(), t.numpy(), atol=1e-6)
+
+
+def test_liftability_of_a_tiny_dataset(smoke):
+    from ilad_bench.demos import load_dataset
+    from ilad_bench.demos.liftability import demo_ends, liftability
+
+    ds = load_dataset(smoke["path"])
+    for grip in ("oracle", "demo"):
+        lift = liftability(ds, steps=5, max_demos=1, grip=grip)
+        assert lift.demos == 1 and lift.steps == 5 and lift.grip == grip
+        assert 0.0 <= lift.rate <= 1.0 and 0.0 <= lift.lifted_rate <= 1.0
+    assert liftability(ds, steps=5, max_demos=0).demos == 0
+    ends = demo_ends(ds)
+    assert len(ends) == 2 and all(e.finger_error is not None and e.touching is not None for e in ends)
+    with pytest.raises(IladBenchError, match="grip"):
+        liftability(ds, grip="tight")
+    with pytest.raises(IladBenchError, match="at least 1"):
+        liftability(ds, steps=0)
 
 
 def test_ablation_flags_change_what_is_planned(smoke):
@@ -189,8 +275,12 @@ def test_rrt_finds_path_around_obstacle():
     assert np.allclose(path[0], 0) and np.allclose(path[-1], [1.0, 0.0])
     assert not any(blocked(p) for p in path)
     assert max(np.linalg.norm(a - b) for a, b in zip(path[:-2], path[1:-1])) <= 0.05 + 1e-9
-    a, k = track_action(np.zeros(2), path, 0, np.array([0.1, 0.1]))
-    assert np.abs(a).max() <= 1.0 and k >= 1
+    # tracking acts in the hand's 22-D joint space (the task's control modes)
+    from ilad_bench.tasks.agents import floating_allegro as fa
+
+    scale = fa.delta_scale()
+    a, k = track_action(np.zeros(22), [np.zeros(22), 0.5 * scale, 3.0 * scale], 0, scale, control_mode=fa.LEGACY_CONTROL_MODE)
+    assert k == 1 and np.allclose(a, 0.5)
 
 
 def test_spec_validation():
@@ -222,6 +312,16 @@ def test_spec_validation():
     assert mean.name == "bottle-train-cem-mean-2" and DemoSpec(CATEGORY, 2, profile="smoke").name == "bottle-train-cem-2"
     assert "execute" not in cpu.config()["spec"] and "execute" not in cpu.config()["profile"]["cem"]
     assert mean.config()["spec"]["execute"] == "mean"
+    # the closing phase: in the key when on; off (0 and 0), the key of the datasets made before it
+    off = DemoSpec(CATEGORY, 2, profile="smoke", close_steps=0, hold_steps=0)
+    keys = [DemoSpec(CATEGORY, 2, profile="smoke", **kw).config() for kw in ({}, {"close_steps": 8}, {"hold_steps": 0}, {"squeeze": 0.5})]
+    assert len({json.dumps(k, sort_keys=True) for k in keys + [off.config()]}) == 5
+    assert not set(off.config()["spec"]) & {"close_steps", "hold_steps", "squeeze"}
+    assert keys[0]["spec"]["close_steps"] == 12 and off.name == DemoSpec(CATEGORY, 2, profile="smoke").name
+    with pytest.raises(IladBenchError, match="close-steps"):
+        DemoSpec(CATEGORY, 2, close_steps=-1)
+    with pytest.raises(IladBenchError, match="squeeze"):
+        DemoSpec(CATEGORY, 2, squeeze=2.0)
 
 
 def test_cem_executing_the_elite_mean_changes_less_from_step_to_step():

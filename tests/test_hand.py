@@ -40,8 +40,8 @@ def test_agent_joint_order_control_modes_and_keypoints(env) -> None:
     agent = env.unwrapped.agent
     assert agent.uid == fa.AGENT_UID
     assert [j.name for j in agent.robot.get_active_joints()] == list(fa.JOINT_NAMES)
-    assert set(agent.supported_control_modes) >= {"pd_joint_delta_pos", "pd_joint_pos"}
-    assert agent.control_mode == "pd_joint_delta_pos"
+    assert set(agent.supported_control_modes) >= set(fa.CONTROL_MODES)
+    assert agent.control_mode == fa.CONTROL_MODE == "pd_base_delta_finger_pos"
     assert env.unwrapped.single_action_space.shape == (22,)
     kp = agent.keypoint_positions()
     assert kp.shape == (1, len(fa.KEYPOINT_LINK_NAMES), 3) and torch.isfinite(kp).all()
@@ -76,3 +76,50 @@ def test_fingers_close_and_reopen(env) -> None:
     for _ in range(15):
         env.step(-action)
     assert (agent.robot.get_qpos()[0, 6:] < closed - 0.2).sum() >= 10
+
+
+def test_v2_fingers_take_absolute_targets_and_a_constant_action_holds(env) -> None:
+    """Interface v2: a constant finger action settles each finger at middle + a x half-range of
+    its limits and keeps it there (a v1 delta action of 0 would leave it wherever it was)."""
+    env.reset(seed=3)
+    agent = env.unwrapped.agent
+    lim = torch.as_tensor(fa.joint_limits())[6:]
+    action = torch.zeros(1, 22)
+    action[0, 6:] = 0.5
+    for _ in range(40):
+        env.step(action)
+    want = (lim[:, 0] + lim[:, 1]) / 2 + 0.5 * (lim[:, 1] - lim[:, 0]) / 2
+    q1 = agent.robot.get_qpos()[0, 6:].clone()
+    err = (q1 - want).abs()  # contacts between the fingers hold a few short of their targets
+    assert (err < 0.07).sum() >= 12 and err.max() < 0.15
+    for _ in range(10):
+        env.step(action)
+    assert (agent.robot.get_qpos()[0, 6:] - q1).abs().max() < 0.01
+
+
+def test_v2_finger_targets_lead_the_joints_by_at_most_max_lead(env) -> None:
+    env.reset(seed=4)
+    u = env.unwrapped
+    action = torch.zeros(1, 22)
+    action[0, 6:] = 1.0  # far from the open start: the drive targets are held FINGER_MAX_LEAD ahead
+    env.step(action)
+    fingers = u.agent.controller.controllers["fingers"]
+    q_start = fingers._start_qpos
+    lead = (fingers._target_qpos - q_start).abs().max()
+    assert lead <= fa.FINGER_MAX_LEAD + 1e-6 and lead > 0.5 * fa.FINGER_MAX_LEAD
+
+
+def test_joint_targets_to_action_inverts_both_interfaces() -> None:
+    lim = torch.as_tensor(fa.joint_limits())
+    q = torch.zeros(1, 22)
+    q[0, 6:] = lim[6:, 0]
+    target = q.clone()
+    target[0, 0] = fa.DELTA_TRANSLATION / 2  # half a base step
+    target[0, 6:] = (lim[6:, 0] + lim[6:, 1]) / 2  # the fingers' mid-range
+    v2 = fa.joint_targets_to_action(target, q, fa.CONTROL_MODE)
+    assert torch.allclose(v2[0, :6], torch.tensor([0.5, 0, 0, 0, 0, 0]), atol=1e-6)
+    assert torch.allclose(v2[0, 6:], torch.zeros(16), atol=1e-6)
+    v1 = fa.joint_targets_to_action(target, q, fa.LEGACY_CONTROL_MODE)
+    assert v1[0, 0] == pytest.approx(0.5) and (v1[0, 6:] == 1.0).all()  # > one 0.2 rad delta away: clipped
+    with pytest.raises(Exception, match="control mode"):
+        fa.joint_targets_to_action(target, q, "pd_ee_delta_pose")

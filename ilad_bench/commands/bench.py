@@ -11,6 +11,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "env": ("ilad_bench.tasks.bench:main", "Control steps/s of the relocate task vs MuJoCo Adroit relocate."),
     "demos": ("ilad_bench.demos.bench:main", "Grasp validity, demo reach rate, displacement, demos/hour."),
     "methods": ("ilad_bench.learning.bench:main", "Iterations/minute per method; simulation vs learning time."),
+    "control": ("ilad_bench.tasks.bench_control:main", "Scripted oracle success/lift under action noise, hand interface v1 vs v2."),
 }
 
 

@@ -48,16 +48,31 @@ class Generate:
     """Parent folder of the dataset (default: ILAD_BENCH_DEMOS or demos/)."""
     backend: Literal["physx_cpu", "physx_cuda"] = "physx_cpu"
     """Where CEM candidates are simulated: physx_cpu (one after another, per worker) or physx_cuda (batched, one GPU scene per candidate; needs a CUDA GPU)."""
+    close_steps: int = 12
+    """Steps closing the grasp after the reach: base to the target grasp's, fingers past its joints (0 with --hold-steps 0: end at delta, as before)."""
+    hold_steps: int = 5
+    """Steps holding the closed grasp after the closing steps."""
+    squeeze: float = 0.3
+    """Finger flexion (rad) past the target grasp's that the closing steps aim at."""
 
 
 @dataclasses.dataclass
 class Info:
-    """Counts, reach rate, displacement and cost statistics of a dataset."""
+    """Counts, reach rate, displacement and cost statistics of a dataset; how its demos end (palm
+    to object, finger error to the target grasp, touching) and their liftability (the scripted
+    oracle's lift-and-carry from each end state, simulated)."""
 
     path: Annotated[str, tyro.conf.Positional]
     """Dataset .h5 file (or its folder)."""
     json: bool = False
     """Print JSON instead of text."""
+    liftability: bool = True
+    """Simulate the oracle's lift-and-carry from the demos' end states, with its own closing and
+    holding the demo's grip (about 1 s per demo each)."""
+    max_demos: int = 20
+    """Liftability of the first N demos (0: all)."""
+    lift_steps: int = 60
+    """Oracle control steps from each end state."""
 
 
 @dataclasses.dataclass
@@ -76,17 +91,29 @@ class Render:
 
 def run_generate(cfg: Generate) -> int:
     """`demos generate`."""
-    from ilad_bench.demos import ensure_demos
+    from ilad_bench.demos.generate import DemoSpec, generate
 
-    path = ensure_demos(cfg.category, cfg.num, planner=cfg.planner, grasp_pose=not cfg.no_grasp_pose, delta=cfg.delta,
-                        profile=cfg.profile, workers=cfg.workers, out=cfg.out, split=cfg.split, seed=cfg.seed, progress=True,
-                        object_ids=cfg.objects, backend=cfg.backend, execute=cfg.execute)
-    print(path)
+    spec = DemoSpec(cfg.category, cfg.num, cfg.planner, not cfg.no_grasp_pose, cfg.delta, cfg.profile, cfg.split, cfg.seed,
+                    tuple(cfg.objects), cfg.backend, cfg.execute, cfg.close_steps, cfg.hold_steps, cfg.squeeze)
+    print(generate(spec, out=cfg.out, workers=cfg.workers, progress=True))
     return 0
 
 
+def _median(values: list, digits: int = 4) -> float | None:
+    vals = [v for v in values if v is not None]
+    return round(float(np.median(vals)), digits) if vals else None
+
+
+def _mean(values: list, digits: int = 3) -> float | None:
+    vals = [float(v) for v in values if v is not None]
+    return round(float(np.mean(vals)), digits) if vals else None
+
+
 def dataset_stats(ds) -> dict:
-    """Summary of a loaded dataset (also used by the benchmark)."""
+    """Summary of a loaded dataset (no simulation; also used by the benchmark)."""
+    from ilad_bench.demos.liftability import demo_ends
+
+    ends = demo_ends(ds)
     eps = ds.episodes
     disp = np.array([e.get("object_displacement", np.nan) for e in eps])
     cost = np.array([e.get("final_cost", np.nan) for e in eps])
@@ -106,6 +133,11 @@ def dataset_stats(ds) -> dict:
         "displacement_median_m": round(float(np.nanmedian(disp)), 4) if len(eps) else None,
         "displacement_max_m": round(float(np.nanmax(disp)), 4) if len(eps) else None,
         "final_cost_median": round(float(np.nanmedian(cost)), 4) if len(eps) else None,
+        "closing": meta.get("closing"),
+        "end_palm_object_m_median": _median([e.palm_object_distance for e in ends]),
+        "end_palm_object_m_max": round(max(e.palm_object_distance for e in ends), 4) if ends else None,
+        "end_finger_error_rad_mean": _mean([e.finger_error for e in ends]),
+        "end_touching_rate": _mean([e.touching for e in ends]),
         "sha256": meta.get("sha256"),
     }
 
@@ -114,7 +146,16 @@ def run_info(cfg: Info) -> int:
     """`demos info`."""
     from ilad_bench.demos import load_dataset
 
-    stats = dataset_stats(load_dataset(cfg.path))
+    ds = load_dataset(cfg.path)
+    stats = dataset_stats(ds)
+    if cfg.liftability:
+        from ilad_bench.demos.liftability import GRIPS, liftability
+
+        for grip in GRIPS:  # holding the demo's grip (the headline), then the oracle's own closing
+            lift = liftability(ds, steps=cfg.lift_steps, max_demos=cfg.max_demos or None, grip=grip)
+            tag = "" if grip == "demo" else f"_{grip}_grip"
+            stats.update({f"liftability{tag}": round(lift.rate, 3), f"lifted_rate{tag}": round(lift.lifted_rate, 3)})
+        stats.update(liftability_demos=lift.demos, liftability_steps=lift.steps)
     if cfg.json:
         print(json.dumps(stats, indent=2))
     else:

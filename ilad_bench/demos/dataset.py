@@ -4,12 +4,16 @@ registered) replays them.
 
 `{name}.h5` holds one group `traj_{i}` per demo: `obs/state` (T+1, D), `obs/object_pointcloud`
 (T+1, N, 3) (the task's observation keys), `actions` (T, 22), `rewards`, `terminated`,
-`truncated`, `success`, `fail` (T,), `env_states/...` (T+1, ...) (the task's `get_state_dict`:
+`truncated`, `success`, `fail`, `touching` (T,; the task's hand-object contact, datasets made
+since the closing phase), `env_states/...` (T+1, ...) (the task's `get_state_dict`:
 actors, articulations, task variables) and `target_qpos` (22,), the target grasp. `{name}.json`
 holds `env_info` (env id, gym kwargs, max episode steps), `ilad` (dataset metadata: category,
 split, planner, settings, content hash) and `episodes`: per demo ManiSkill's fields
 (episode_id, episode_seed, reset_kwargs, control_mode, elapsed_steps) plus `object_id`,
-`grasp_index`, `final_cost`, `object_displacement`, `max_object_displacement`, `reached`.
+`grasp_index`, `final_cost` (the planner's cost when it reached delta), `object_displacement`,
+`max_object_displacement`, `reached`, and since the closing phase `reach_steps` (the steps up to
+delta; the closing and holding steps follow), `end_cost` (the cost at the demo's end) and
+`touching_at_end`. `ilad.closing` holds the closing settings (null: the demos end at delta).
 """
 
 from __future__ import annotations
@@ -45,6 +49,14 @@ def stack_states(states: list[dict]) -> dict:
         else:
             out[k] = np.concatenate([np.asarray(s[k].cpu() if hasattr(s[k], "cpu") else s[k]).reshape(1, -1) for s in states])
     return out
+
+
+def state_at(group: h5py.Group, index: int) -> dict[str, Any]:
+    """The env state dict (leaves (1, ...) tensors, as `get_state_dict` gives them) at time step
+    `index` of a demo's `env_states` group: what the task's `set_state_dict` restores."""
+    import torch
+
+    return {k: state_at(v, index) if isinstance(v, h5py.Group) else torch.as_tensor(np.asarray(v[index])[None]) for k, v in group.items()}
 
 
 def write_part(path: Path, episode: dict[str, Any], arrays: dict[str, Any], env_info: dict[str, Any]) -> None:

@@ -2,7 +2,10 @@
 the episode's object that the hand can reach in the object's resting pose, plan toward it with
 CEM-MPC (or RRT, or CEM on the palm-object distance for the "w/o grasp poses" ablation) in the
 real task, and record the executed actions. An attempt that does not get below delta is logged
-and skipped, never written.
+and skipped, never written. A demo that reaches delta then closes the grasp (`DemoSpec.close_steps`,
+`hold_steps`, `squeeze`; docs/demos.md, "Demo end: closed grasp"): the base moves to the target
+grasp's, the fingers to its joints pushed `squeeze` rad past them (past the contact, so the
+drives press), then the grasp is held; these steps are recorded like the planner's.
 
 Layout of a dataset folder `demos_dir()/{name}-{config hash}/` (or `--out`):
   {name}.h5, {name}.json   the dataset (see `ilad_bench.demos.dataset`), written last
@@ -20,7 +23,7 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -28,12 +31,15 @@ import torch
 from ilad_bench import paths
 from ilad_bench.demos.cem import EXECUTE, CEMConfig, CEMPlanner, grasp_cost, palm_cost
 from ilad_bench.demos.rrt import RRTConfig, rrt_plan, track_action
+from ilad_bench.demos.sim import CONTROL_MODE
 from ilad_bench.demos.synthesis import SynthesisConfig
 from ilad_bench.demos.validate import ValidationConfig
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.io import hash_json
 
 PLANNERS = ("cem", "rrt")
+#: DemoSpec fields of the closing phase (in the dataset key only when it is on).
+CLOSING_KEYS = ("close_steps", "hold_steps", "squeeze")
 #: Where the CEM candidates are simulated (the executing env is always physx_cpu).
 BACKENDS = ("physx_cpu", "physx_cuda")
 #: Rollout simulators of the physx_cpu backend: lean (`sim.CPURolloutSim`) or ManiSkill's full
@@ -100,6 +106,16 @@ class DemoSpec:
     """Where CEM candidates are simulated: physx_cpu (one after another) or physx_cuda (batched)."""
     execute: str = "best"
     """What CEM-MPC executes: "best" (lowest-cost sample) or "mean" (refit elite mean); see `cem`."""
+    close_steps: int = 12
+    """Steps of the closing phase after the reach: base toward the target grasp's base joints
+    (bounded steps), fingers toward its finger joints plus `squeeze` (without grasp poses: base
+    held, fingers toward the scripted `CLOSED_FINGERS`). 0 with `hold_steps` 0: the demos end at
+    delta, as before."""
+    hold_steps: int = 5
+    """Steps after the closing phase holding the grasp: base still, fingers pressing."""
+    squeeze: float = 0.3
+    """How far (rad) past the target grasp's flexion the finger targets of the closing phase lie
+    (abduction and thumb rotation not); the v2 lead limit bounds the pressing."""
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -114,7 +130,21 @@ class DemoSpec:
             raise IladBenchError(f"--num must be at least 1 (got {self.num})")
         if not self.delta > 0:
             raise IladBenchError(f"--delta must be positive (got {self.delta})")
+        for key in ("close_steps", "hold_steps"):
+            if int(getattr(self, key)) < 0:
+                raise IladBenchError(f"--{key.replace('_', '-')} must be 0 or more (got {getattr(self, key)})")
+        if not 0 <= self.squeeze <= 1.0:
+            raise IladBenchError(f"--squeeze must lie in [0, 1] rad (got {self.squeeze})")
         get_profile(self.profile)
+
+    @property
+    def closes(self) -> bool:
+        """Whether the demos end with a closing (or holding) phase after the reach."""
+        return self.close_steps > 0 or self.hold_steps > 0
+
+    def closing(self) -> dict[str, Any]:
+        """The closing settings (recorded in the dataset's metadata)."""
+        return {k: getattr(self, k) for k in CLOSING_KEYS}
 
     @property
     def label(self) -> str:
@@ -130,14 +160,25 @@ class DemoSpec:
 
     def config(self) -> dict[str, Any]:
         """Everything that determines the demos (hashed into the folder name)."""
+        from ilad_bench.tasks.agents.floating_allegro import (CONTROL_MODE, FINGER_GAINS, FINGER_MAX_LEAD,
+                                                              FINGER_SMOOTHING, INTERFACE_VERSION)
         from ilad_bench.tasks.objects import OBJECT_FRICTION, PhysicsSettings
 
         # The task's physics is part of the key: demos simulated under other contact settings or
         # friction do not replay in today's task (v2: object friction 1.5/1.0 came in).
         physics = {"settings": PhysicsSettings().settle_key(), "object_friction": list(OBJECT_FRICTION)}
+        # The hand's control interface too (v1: all deltas; v2: absolute finger targets): actions
+        # recorded under one mean something else under the other. v1 keys stay as they were.
+        interface = INTERFACE_VERSION[CONTROL_MODE]
+        if interface != 1:
+            physics["interface"] = {"control_mode": CONTROL_MODE, "version": interface,
+                                    "finger": [*FINGER_GAINS, FINGER_MAX_LEAD, FINGER_SMOOTHING]}
         spec = dataclasses.asdict(self)
         for key, default in (("backend", "physx_cpu"), ("execute", "best")):
             if spec[key] == default:  # defaults leave the hash of earlier datasets alone
+                del spec[key]
+        if not self.closes:  # no closing phase: the key of the datasets made before it existed
+            for key in CLOSING_KEYS:
                 del spec[key]
         profile = dataclasses.asdict(get_profile(self.profile))
         if profile["cem"]["execute"] == "best":
@@ -158,6 +199,40 @@ class DemoSpec:
             return list(self.objects)
         n = get_profile(self.profile).train_objects
         return ids[:n] if n else ids
+
+
+def closing_targets(target_q: np.ndarray, squeeze: float) -> tuple[np.ndarray | None, np.ndarray]:
+    """Base (6,) and finger (16,) joint targets of the closing phase: the target grasp's base
+    joints and its finger joints with `squeeze` rad more flexion (within the joint limits); for
+    no target grasp (NaN, the "w/o grasp poses" ablation) no base target (held) and the
+    scripted grasp's `CLOSED_FINGERS`, which lie past the contact too."""
+    from ilad_bench.demos.validate import _flex_mask  # the joints the grasp validation squeezes too
+    from ilad_bench.tasks.agents import floating_allegro as fa
+    from ilad_bench.tasks.scripted import CLOSED_FINGERS
+
+    if not np.isfinite(target_q).all():
+        return None, np.array([CLOSED_FINGERS.get(n, 0.0) for n in fa.FINGER_JOINT_NAMES], dtype=np.float32)
+    lim = fa.joint_limits()[6:]
+    fingers = np.clip(target_q[6:] + squeeze * _flex_mask(), lim[:, 0], lim[:, 1])
+    return target_q[:6].astype(np.float32), fingers.astype(np.float32)
+
+
+def nearest_base_target(target: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+    """The base joints (6,) of the hand pose `target` nearest the base joints `current`: of the
+    two Euler triples of its rotation, each angle moved by 2 pi where that stays within the joint
+    limits, the one with the least joint motion. The planner's cost sees keypoints only, so a
+    reach can end near the target rotation on the other triple, from where joint steps toward
+    the given one would swing the hand round through the object."""
+    from ilad_bench.demos.sim import _euler_alternative
+
+    best, best_d = target, math.inf
+    for cand in (target.clone(), _euler_alternative(target)):
+        moved = current[3:6] + torch.remainder(cand[3:6] - current[3:6] + torch.pi, 2 * torch.pi) - torch.pi
+        cand[3:6] = torch.where(moved.abs() <= torch.pi, moved, cand[3:6])
+        d = float((cand[3:6] - current[3:6]).abs().sum())
+        if d < best_d:
+            best, best_d = cand, d
+    return best
 
 
 def dataset_dir(spec: DemoSpec, out: str | Path | None = None) -> Path:
@@ -262,7 +337,7 @@ class DemoWorker:
 
         states = [u.get_state_dict()]
         observations = [{k: v[0].cpu().numpy() for k, v in obs.items()}]
-        actions, rewards, terms, truncs, succ, fail, obj_moves = [], [], [], [], [], [], []
+        actions, rewards, terms, truncs, succ, fail, touch, obj_moves = [], [], [], [], [], [], [], []
         max_steps = min(self.cem_cfg.max_steps, self.max_episode_steps)
 
         def now_cost() -> float:
@@ -278,10 +353,12 @@ class DemoWorker:
             truncs.append(bool(tr[0]))
             succ.append(bool(info["success"][0]))
             fail.append(bool(info["fail"][0]))
+            touch.append(bool(info["touching"][0]))
             obj_moves.append(float((u.object_position()[0].cpu().float() - p1).norm()))
             return bool(te[0]) or bool(tr[0])
 
         c = now_cost()
+        done = False
         if self.spec.planner == "cem":
             planner = CEMPlanner(self.sim, cost, 22, self.cem_cfg, rng)
             best, since = c, 0
@@ -300,7 +377,7 @@ class DemoWorker:
                 return dict(rec, status="failed", reason="RRT found no collision-free path", seconds=time.perf_counter() - t0)
             from ilad_bench.tasks.agents import floating_allegro as fa
 
-            scale = np.array([fa.DELTA_TRANSLATION] * 3 + [fa.DELTA_ROTATION] * 3 + [fa.DELTA_FINGER] * 16)
+            scale = fa.delta_scale()
             cursor = 0
             while c >= self.spec.delta and len(actions) < max_steps:
                 qpos = u.agent.robot.get_qpos()[0].cpu().numpy()
@@ -309,11 +386,19 @@ class DemoWorker:
                 c = now_cost()
                 if done:
                     break
+        reach_steps = len(actions)
+        if c < self.spec.delta and actions and not done:
+            base, fingers = closing_targets(target_q, self.spec.squeeze)
+            for t in range(self.spec.close_steps + self.spec.hold_steps):
+                if len(actions) >= self.max_episode_steps or self._close_step(execute, base if t < self.spec.close_steps else None, fingers):
+                    break
+        end_cost = now_cost()
         p_now = u.object_position()[0].cpu().float()
         disp = float((p_now - p1).norm())
         max_disp = float(max([disp] + obj_moves))
-        rec.update(cost=c, steps=len(actions), object_displacement=disp, max_object_displacement=max_disp,
-                   seconds=time.perf_counter() - t0, plan_seconds=self.sim.seconds, grasp_seconds=t_grasp, grasp_index=grasp_index)
+        rec.update(cost=c, steps=len(actions), reach_steps=reach_steps, end_cost=end_cost, object_displacement=disp,
+                   max_object_displacement=max_disp, seconds=time.perf_counter() - t0, plan_seconds=self.sim.seconds,
+                   grasp_seconds=t_grasp, grasp_index=grasp_index)
         if c >= self.spec.delta:
             return dict(rec, status="failed", reason=f"cost {c:.4f} still above delta {self.spec.delta} after {len(actions)} steps")
         if not actions:
@@ -321,7 +406,7 @@ class DemoWorker:
         episode = {
             "episode_seed": seed,
             "reset_kwargs": {"seed": seed, "options": {}},
-            "control_mode": "pd_joint_delta_pos",
+            "control_mode": CONTROL_MODE,
             "elapsed_steps": len(actions),
             "success": succ[-1],
             "fail": fail[-1],
@@ -329,6 +414,9 @@ class DemoWorker:
             "grasp_index": grasp_index,
             "target_qpos": target_q.tolist(),
             "final_cost": c,
+            "reach_steps": reach_steps,
+            "end_cost": end_cost,
+            "touching_at_end": touch[-1],
             "object_displacement": disp,
             "max_object_displacement": max_disp,
             "reached": True,
@@ -342,12 +430,25 @@ class DemoWorker:
             "truncated": np.asarray(truncs),
             "success": np.asarray(succ),
             "fail": np.asarray(fail),
+            "touching": np.asarray(touch),
             "env_states": stack_states(states),
             "target_qpos": target_q,
         }
         write_part(parts_dir / f"attempt-{index:05d}.h5", episode, arrays, self.env_info())
         rec["seconds"] = time.perf_counter() - t0
         return dict(rec, status="ok")
+
+    def _close_step(self, execute: Callable[[np.ndarray], bool], base: np.ndarray | None, fingers: np.ndarray) -> bool:
+        """Execute one step of the closing phase: the base toward `base` (None: held where it
+        is), the fingers toward `fingers`; returns whether the episode ended."""
+        from ilad_bench.tasks.agents import floating_allegro as fa
+
+        q = self.env.unwrapped.agent.robot.get_qpos()[:1].cpu().float()
+        goal = q.clone()
+        if base is not None:
+            goal[0, :6] = nearest_base_target(torch.as_tensor(base), q[0, :6])
+        goal[0, 6:] = torch.as_tensor(fingers)
+        return execute(fa.joint_targets_to_action(goal, q, CONTROL_MODE)[0].numpy())
 
     def _rrt_path(self, target_q: np.ndarray, rng: np.random.Generator, asset) -> list[np.ndarray] | None:
         """Plan with RRT in joint space; kinematic collisions against the object and table."""
@@ -525,6 +626,7 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
         "num": spec.num,
         "config_hash": hash_json(spec.config()),
         "config": spec.config(),
+        "closing": spec.closing() if spec.closes else None,
         "attempts": len(attempts),
         "reached": sum(r["status"] == "ok" for r in attempts),
     }

@@ -3,7 +3,7 @@ floating hand's 22-D joint space from the current hand configuration to the targ
 10,000 nodes at most, step size 0.01, goal-sampling probability 0.5. Collisions are checked
 kinematically (hand surface samples against the object's signed distance and the table plane).
 The path is then executed in the real task by tracking its waypoints with normalized
-`pd_joint_delta_pos` actions."""
+actions of the task's control mode."""
 
 from __future__ import annotations
 
@@ -63,11 +63,19 @@ def rrt_plan(start: np.ndarray, goal: np.ndarray, in_collision: Callable[[np.nda
     raise IladBenchError(f"RRT found no collision-free path to the grasp within {cfg.max_nodes} nodes")
 
 
-def track_action(qpos: np.ndarray, path: list[np.ndarray], cursor: int, scale: np.ndarray) -> tuple[np.ndarray, int]:
-    """Normalized delta action toward the farthest waypoint at or after `cursor` that one
-    action can reach from `qpos` (per-joint bound `scale`); returns (action, new cursor)."""
+def track_action(qpos: np.ndarray, path: list[np.ndarray], cursor: int, scale: np.ndarray,
+                 control_mode: str | None = None) -> tuple[np.ndarray, int]:
+    """Normalized action of `control_mode` (default: the task's) toward the farthest waypoint at
+    or after `cursor` that one step can reach from `qpos` (per-joint bound `scale`: the delta
+    steps, which are also the v2 fingers' target lead); returns (action, new cursor)."""
+    import torch
+
+    from ilad_bench.tasks.agents import floating_allegro as fa
+
     k = cursor
     while k + 1 < len(path) and np.all(np.abs(path[k + 1] - qpos) <= scale):
         k += 1
-    action = np.clip((path[k] - qpos) / scale, -1.0, 1.0)
+    q = torch.as_tensor(np.asarray(qpos, dtype=np.float32))[None]
+    target = torch.as_tensor(np.asarray(path[k], dtype=np.float32))[None]
+    action = fa.joint_targets_to_action(target, q, control_mode or fa.CONTROL_MODE)[0].numpy()
     return action.astype(np.float32), k

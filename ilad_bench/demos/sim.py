@@ -25,7 +25,7 @@ import torch
 from ilad_bench.demos.hand_model import HandModel, wrist_to_float_qpos
 from ilad_bench.errors import IladBenchError
 
-CONTROL_MODE = "pd_joint_delta_pos"
+from ilad_bench.tasks.agents.floating_allegro import CONTROL_MODE  # noqa: E402  (the demos' control mode: interface v2)
 
 
 def env_id_for(category: str) -> str:
@@ -109,6 +109,7 @@ class CPURolloutSim:
     """
 
     def __init__(self, env) -> None:
+        from mani_skill.agents.controllers.base_controller import CombinedController
         from mani_skill.agents.controllers.pd_joint_pos import PDJointPosController
         from mani_skill.envs.sapien_env import BaseEnv
 
@@ -116,9 +117,20 @@ class CPURolloutSim:
         if u.gpu_sim_enabled:
             raise IladBenchError("CPURolloutSim needs a physx_cpu planning env; use GPURolloutSim for physx_cuda")
         ctrl = u.agent.controller
-        cfg = getattr(ctrl, "config", None)
-        if not isinstance(ctrl, PDJointPosController) or not cfg.use_delta or cfg.use_target or cfg.interpolate or not cfg.normalize_action:
-            raise IladBenchError(f"CPURolloutSim drives a normalized pd_joint_delta_pos controller without targets or interpolation; got {ctrl!r}")
+        parts = list(ctrl.controllers.values()) if isinstance(ctrl, CombinedController) else [ctrl]
+        self._groups = []  # per sub-controller: (dof indices, action slice, low, high, kind, lead, alpha)
+        start = 0
+        for c in parts:
+            cfg = getattr(c, "config", None)
+            if not isinstance(c, PDJointPosController) or cfg.use_target or cfg.interpolate or not cfg.normalize_action:
+                raise IladBenchError(f"CPURolloutSim drives normalized PD joint controllers without targets or interpolation; got {c!r}")
+            n = len(c.joints)
+            lead = getattr(cfg, "max_lead", None)
+            kind = "delta" if cfg.use_delta else ("lead" if lead is not None else "absolute")
+            self._groups.append((np.asarray(c.active_joint_indices.cpu().numpy()), slice(start, start + n), c.action_space_low.cpu(),
+                                 c.action_space_high.cpu(), kind, lead, float(getattr(cfg, "smoothing", 0.0)), [j._objs[0] for j in c.joints],
+                                 next((uid for uid, cc in getattr(ctrl, "controllers", {}).items() if cc is c), None)))
+            start += n
         hooks = ("_before_control_step", "_after_control_step", "_before_simulation_step", "_after_simulation_step")
         overridden = [h for h in hooks if getattr(type(u), h) is not getattr(BaseEnv, h)]
         if overridden:
@@ -127,9 +139,6 @@ class CPURolloutSim:
         self.seconds = 0.0
         self._px = u.scene.px
         self._art = u.agent.robot._objs[0]
-        self._joints = [j._objs[0] for j in ctrl.joints]
-        self._dof_idx = np.asarray(ctrl.active_joint_indices.cpu().numpy())
-        self._low, self._high = ctrl.action_space_low.cpu(), ctrl.action_space_high.cpu()
         self._substeps = int(u._sim_steps_per_control)
         self._kp_links = [link._objs[0] for link in u.agent.keypoint_links]
 
@@ -149,11 +158,18 @@ class CPURolloutSim:
         o = np.asarray(state["actors"][u.obj.name], dtype=np.float32).reshape(-1)
         obj_pose, obj_v, obj_w = sapien.Pose(o[0:3], o[3:7]), o[7:10], o[10:13]
         entity, body = u.obj._objs[0], u.obj._bodies[0]
-        deltas = clip_and_scale_action(torch.as_tensor(actions, dtype=torch.float32), self._low, self._high).numpy()
-        kps = np.empty((len(deltas), len(self._kp_links), 3), dtype=np.float32)
-        raw = np.empty((len(deltas), 7), dtype=np.float32)
-        art, px, joints, idx = self._art, self._px, self._joints, self._dof_idx
-        for n, seq in enumerate(deltas):
+        acts = torch.as_tensor(actions, dtype=torch.float32)
+        # each group's scaled actions for every candidate in one op (as the controllers' set_action)
+        scaled = [clip_and_scale_action(acts[..., sl], low, high).numpy() for _, sl, low, high, *_ in self._groups]
+        commands0 = {}
+        for _, _, _, _, kind, _, alpha, _, uid in self._groups:
+            if kind == "lead" and alpha > 0:  # the filter's last command, from the saved controller state
+                ctl = state.get("controller", {})
+                commands0[uid] = np.asarray((ctl.get(uid, ctl) if uid else ctl)["command"], dtype=np.float32).reshape(-1)
+        kps = np.empty((len(acts), len(self._kp_links), 3), dtype=np.float32)
+        raw = np.empty((len(acts), 7), dtype=np.float32)
+        art, px = self._art, self._px
+        for n in range(len(acts)):
             art.set_root_pose(root_pose)
             art.set_root_linear_velocity(root_v)
             art.set_root_angular_velocity(root_w)
@@ -162,10 +178,22 @@ class CPURolloutSim:
             entity.pose = obj_pose
             body.linear_velocity = obj_v
             body.angular_velocity = obj_w
-            for d in seq:
-                target = art.get_qpos()[idx] + d
-                for joint, value in zip(joints, target.tolist()):
-                    joint.set_drive_target(value)
+            commands = {k: v.copy() for k, v in commands0.items()}
+            for step in range(acts.shape[1]):
+                q = art.get_qpos()
+                for g, (idx, _, _, _, kind, lead, alpha, joints, uid) in enumerate(self._groups):
+                    a = scaled[g][n, step]
+                    if kind == "delta":
+                        target = q[idx] + a
+                    elif kind == "lead":
+                        if alpha > 0:
+                            a = np.float32(alpha) * commands[uid] + np.float32(1 - alpha) * a
+                            commands[uid] = a
+                        target = np.clip(a, q[idx] - np.float32(lead), q[idx] + np.float32(lead))
+                    else:
+                        target = a
+                    for joint, value in zip(joints, target.tolist()):
+                        joint.set_drive_target(value)
                 for _ in range(self._substeps):
                     px.step()
             for k, link in enumerate(self._kp_links):
@@ -249,6 +277,14 @@ class GPURolloutSim:
                 out[kind][key] = torch.as_tensor(src, dtype=torch.float32, device=dev).reshape(1, -1).expand(n, -1).clone()
         for key in ("goal_pos", "rest_com_height", "elapsed_steps"):
             out["task"][key] = torch.as_tensor(state["task"][key], device=dev).reshape(1, -1).expand(n, -1).clone()
+
+        def broadcast(tree):  # controller state (the v2 finger filter's command), one row -> every scene
+            if isinstance(tree, dict):
+                return {k: broadcast(v) for k, v in tree.items()}
+            return torch.as_tensor(tree, dtype=torch.float32, device=dev).reshape(1, -1).expand(n, -1).clone()
+
+        if "controller" in state:
+            out["controller"] = broadcast(state["controller"])
         return out
 
     def rollout(self, state: dict, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:

@@ -34,7 +34,7 @@ from ilad_bench.io import atomic_write_json, atomic_write_text, hash_json, read_
 from ilad_bench.profiles import for_method, method_config
 
 #: Table names of the built-in methods (paper Tab. 1); a plugin is shown by its name.
-DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD"}
+DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD", "scripted": "Scripted oracle (ceiling)"}
 #: The paper's demo settings; runs with other demo settings carry them in their label.
 PAPER_DEMOS = {"num": 100, "planner": "cem", "grasp_pose": True, "delta": 0.06}
 RESULT_FILE = "eval_test.json"
@@ -354,6 +354,17 @@ NOT_HASHED = {"harness": ("progress_every_s", "torch_threads", "keep_checkpoints
 NEW_DEFAULTS = {"demos": {"execute": "best"}}
 
 
+def hand_interface() -> dict[str, Any]:
+    """The hand's control interface runs train and are evaluated with (the task's default control
+    mode; recorded in config.json and hashed, so results of interface v1, which had no such entry,
+    never mix with v2's)."""
+    from ilad_bench.tasks.agents import floating_allegro as fa
+
+    mode = fa.CONTROL_MODE
+    return {"control_mode": mode, "version": fa.INTERFACE_VERSION[mode],
+            "finger": [*fa.FINGER_GAINS, fa.FINGER_MAX_LEAD, fa.FINGER_SMOOTHING]}
+
+
 def settings_view(config: dict[str, Any]) -> dict[str, Any]:
     """A run's resolved config as the hashes see it: the profile cut to the run's own method
     (`profiles.for_method`; earlier runs stored every method's section) and the `NEW_DEFAULTS`
@@ -407,6 +418,7 @@ def _run_job(job: Job) -> dict[str, Any]:
         "seed": job.seed,
         "profile": prof,
         "method_config": dataclasses.asdict(cfg),
+        "interface": hand_interface(),
     }
     config_hash = hash_json(_result_relevant(config))
     cfg_file = run_dir / "config.json"
@@ -460,14 +472,18 @@ def _run_job(job: Job) -> dict[str, Any]:
     num_envs = int(prof["task"]["num_envs"])
     eval_seed = int(h["eval_seed"])
     state = {"last_it": None, "last_agent": None, "evaluated": set()}
-    train_env: list[Any] = []
 
     def eval_train(it: int, agent: Agent) -> None:
-        # the learning-curve evaluation must not change training: global RNGs are put back
+        # the learning-curve evaluation must not change training: global RNGs are put back. A
+        # fresh env each time: a PhysX scene is not history-independent across seeded resets, and
+        # a resumed run must evaluate exactly as an uninterrupted one (measured: the 4th evaluation
+        # in a reused env differed from the 2nd in a fresh one, interface v2)
         with _rng_preserved():
-            if not train_env:
-                train_env.append(train_task.make(num_envs, split="train", seed=eval_seed))
-            res = evaluate(agent, train_env[0], int(h["eval_train_trials"]), eval_seed + SPLIT_SEED_OFFSET["train"])
+            env = train_task.make(num_envs, split="train", seed=eval_seed)
+            try:
+                res = evaluate(agent, env, int(h["eval_train_trials"]), eval_seed + SPLIT_SEED_OFFSET["train"])
+            finally:
+                env.close()
         logger.scalars(it, {f"eval_train/{k}": res[k] for k in ("success_at_end", "success_once", "return", "lifted_at_end", "goal_dist_at_end")
                             if res.get(k) is not None})
         progress.success = res["success_at_end"]
@@ -526,7 +542,5 @@ def _run_job(job: Job) -> dict[str, Any]:
         logger.info(f"done: test success_at_end {res['success_at_end']:.2f}, success_once {res['success_once']:.2f}{lifted} "
                     f"({res['trials']} trials, train {_fmt_s(train_wall)})")
     finally:
-        for e in train_env:
-            e.close()
         logger.close()
     return {**summary, "status": "done", "success_at_end": result["success_at_end"], "train_wall_s": train_wall}

@@ -3,18 +3,26 @@
 g  = grad of the surrogate (Eq. 1 of the paper, or plain policy gradient),
 x  = F^-1 g by conjugate gradient (10 iterations, damping 1e-4) with Fisher-vector products from
      the Hessian of the mean KL (Schulman et al. 2015, TRPO, Appendix C),
-step = sqrt(2 delta / x^T F x) x, then a backtracking line search that shrinks the step (x0.8) until the
-     mean KL is at most delta and the surrogate does not decrease (TRPO Sec. 6).
+step = sqrt(2 delta / x^T F x) x, then (`line_search`) either a backtracking line search that shrinks
+     the step (x0.8) until the mean KL is at most delta and the surrogate does not decrease (TRPO
+     Sec. 6; "kl_surrogate", the default), one that checks the KL only (mjrl's TRPO; "kl"), or
+     none: the full step is taken as it is (mjrl's NPG and DAPG; "none").
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Callable, Sequence
 
 import torch
 from torch import nn
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
+
+from ilad_bench.errors import IladBenchError
+
+#: Values of NPGConfig.line_search.
+LINE_SEARCHES = ("kl_surrogate", "kl", "none")
 
 
 @dataclasses.dataclass
@@ -32,6 +40,10 @@ class NPGConfig:
     backtrack_ratio: float = 0.8
     """Step shrink factor per line-search try (0.8 as Spinning Up's TRPO: the quadratic model's
     full step often lands just past the KL target, and halving would waste 3/4 of it)."""
+    line_search: str = "kl_surrogate"
+    """Acceptance of the step sqrt(2 kl_target / x'Fx) x: "kl_surrogate" shrinks it until the mean
+    KL is at most kl_target and the surrogate does not decrease (TRPO); "kl" checks the KL only
+    (mjrl's TRPO); "none" takes the full step unchecked (mjrl's NPG and DAPG)."""
     gamma: float = 0.995
     """Discount factor."""
     gae_lambda: float = 0.97
@@ -79,19 +91,29 @@ def fisher_vector_product(
     return fvp
 
 
+def check_npg_config(cfg: NPGConfig) -> None:
+    """Raise IladBenchError for an NPGConfig value the step cannot use."""
+    if cfg.line_search not in LINE_SEARCHES:
+        raise IladBenchError(f"line_search={cfg.line_search!r} is not one of {', '.join(LINE_SEARCHES)}")
+
+
 def npg_step(
     params: Sequence[nn.Parameter],
     surrogate_fn: Callable[[], torch.Tensor],
     kl_fn: Callable[[], torch.Tensor],
     cfg: NPGConfig,
+    project: Callable[[], None] | None = None,
 ) -> dict[str, float]:
     """Take one natural-gradient step on `params` that maximizes `surrogate_fn` within KL `cfg.kl_target`.
 
     `surrogate_fn()` evaluates the surrogate at the current parameters (importance ratio against
-    the fixed pre-step policy); `kl_fn()` the mean KL(pre-step || current). Parameters are left at
-    the accepted step, or unchanged if no step within the line search satisfies both conditions.
-    Returns diagnostics: surrogate improvement, KL, step fraction, gradient norm.
+    the fixed pre-step policy); `kl_fn()` the mean KL(pre-step || current). `project()`, when
+    given, runs after every change of the parameters (e.g. the log-std floor), so the checks see
+    the parameters as they will be. Parameters are left at the accepted step, or unchanged if no
+    try satisfies `cfg.line_search`'s conditions (with "none": if the full step's KL or surrogate
+    is not finite). Returns diagnostics: surrogate improvement, KL, step fraction, gradient norm.
     """
+    check_npg_config(cfg)
     params = list(params)
     old = parameters_to_vector(params).detach().clone()
     surr_before = surrogate_fn()
@@ -107,12 +129,18 @@ def npg_step(
         return stats
     full_step = (2.0 * cfg.kl_target / xFx) ** 0.5 * x
     frac = 1.0
+    tries = 1 if cfg.line_search == "none" else cfg.max_backtracks
     with torch.no_grad():
-        for _ in range(cfg.max_backtracks):
+        for _ in range(tries):
             vector_to_parameters(old + frac * full_step, params)
+            if project is not None:
+                project()
             kl = float(kl_fn())
             gain = float(surrogate_fn()) - surr_before
-            if kl <= cfg.kl_target and gain >= 0.0 and torch.isfinite(torch.tensor(kl)):
+            ok = math.isfinite(kl) and math.isfinite(gain)
+            if cfg.line_search != "none":  # mjrl's NPG/DAPG take the full step without a check
+                ok = ok and kl <= cfg.kl_target and (gain >= 0.0 or cfg.line_search == "kl")
+            if ok:
                 stats.update(kl=kl, surrogate_gain=gain, step_fraction=frac)
                 return stats
             frac *= cfg.backtrack_ratio

@@ -6,6 +6,12 @@ off (Sec. 4.1): RL uses the state only; RL+PC adds the PointNet and joint learni
 BC pre-training and DAPG's demo term; ILAD replaces that term by Eq. 1's second and third terms.
 A method supplies a `TrainerSpec`; the method-specific maths (the demo weights) stay in its file.
 
+Policy inputs and exploration (docs/differences.md, "Policy inputs and exploration"): the policy's
+state input is normalized (`PolicyConfig.obs_norm`: by the demos' statistics, frozen, as mjrl's BC
+sets them, or by running statistics of the rollouts), methods that pre-train on demos start from
+the demo actions' per-dimension std (`init_log_std_from_demos`), and the log std never goes below
+`min_log_std` (mjrl's floor).
+
 Resuming: a checkpoint holds every network, optimizer and normalizer; all randomness of iteration
 k is derived from (ctx.seed, k) (see `rollout.py`); and the env is restarted after every
 checkpoint, because a PhysX scene is not history-independent across seeded resets (measured: the
@@ -16,6 +22,7 @@ from `ctx.checkpoints.latest()` ends with exactly the parameters of an uninterru
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Any, Callable
 
@@ -27,10 +34,13 @@ from ilad_bench.learning.bc import BCConfig, bc_pretrain, joint_learning_update
 from ilad_bench.learning.demos import DemoBatch, prepare_demos
 from ilad_bench.learning.gae import discounted_returns, gae_advantages
 from ilad_bench.learning.networks import GaussianPolicy, PointNetEncoder, ValueBaseline, gaussian_kl, gaussian_log_prob
-from ilad_bench.learning.npg import NPGConfig, npg_step
+from ilad_bench.learning.npg import NPGConfig, check_npg_config, npg_step
 from ilad_bench.learning.rollout import collect_rollouts, derive_seeds, torch_generator
 
-CHECKPOINT_FORMAT = 1
+#: 2: the policy's state normalizer (obs_norm.*) is in its state_dict.
+CHECKPOINT_FORMAT = 2
+#: Values of PolicyConfig.obs_norm.
+OBS_NORMS = ("auto", "demos", "running", "none")
 
 
 @dataclasses.dataclass
@@ -40,7 +50,17 @@ class PolicyConfig:
     policy_hidden: tuple[int, ...] = (32, 32)
     """Hidden widths of the decision-making MLP theta_p (tanh)."""
     init_log_std: float = 0.0
-    """Initial state-independent log standard deviation."""
+    """Initial state-independent log standard deviation (every dimension; see init_log_std_from_demos)."""
+    obs_norm: str = "auto"
+    """Normalization of the policy's state input: "demos" (mean / std of the demo states, frozen;
+    mjrl's BC), "running" (running mean / std of every iteration's rollouts, updated before the
+    policy step; started from the demos when the method has them), "none" (the raw state),
+    "auto" ("demos" for methods with demos, else "running"). Clipped to +-10, std floored at 0.01."""
+    init_log_std_from_demos: bool = True
+    """Methods that pre-train on demos start from log_std[d] = log std of the demo actions in
+    dimension d (mjrl's BC set_variance_with_data) instead of init_log_std."""
+    min_log_std: float = -3.0
+    """Floor of the log std, kept after every policy step (mjrl's min_log_std; the authors' code: -3.0)."""
 
 
 @dataclasses.dataclass
@@ -167,14 +187,36 @@ class PolicyAgent:
         return mean.clamp(-1.0, 1.0)
 
 
+def check_policy_config(cfg: PolicyConfig) -> None:
+    """Raise IladBenchError for PolicyConfig values the policy cannot use."""
+    if cfg.obs_norm not in OBS_NORMS:
+        raise IladBenchError(f"obs_norm={cfg.obs_norm!r} is not one of {', '.join(OBS_NORMS)}")
+    if not math.isfinite(cfg.min_log_std):
+        raise IladBenchError(f"min_log_std={cfg.min_log_std} must be a finite number (e.g. -3.0, the authors' floor)")
+    if cfg.init_log_std < cfg.min_log_std:
+        raise IladBenchError(f"init_log_std={cfg.init_log_std} is below min_log_std={cfg.min_log_std}; raise init_log_std or lower min_log_std")
+
+
+def resolve_obs_norm(cfg: PolicyConfig, method: str, has_demos: bool) -> str:
+    """The normalization a job uses: obs_norm with "auto" resolved ("demos" with demos, else "running")."""
+    check_policy_config(cfg)
+    if cfg.obs_norm == "auto":
+        return "demos" if has_demos else "running"
+    if cfg.obs_norm == "demos" and not has_demos:
+        raise IladBenchError(f"obs_norm='demos' needs demonstrations, and method {method} uses none; use 'running' or 'none'")
+    return cfg.obs_norm
+
+
 def build_policy(
     state_dim: int, action_dim: int, policy_cfg: PolicyConfig, pointnet_cfg: PointNetConfig | None, init_seed: int
 ) -> GaussianPolicy:
-    """Create the policy with parameters drawn from a generator seeded by `init_seed` only."""
+    """Create the policy with parameters drawn from a generator seeded by `init_seed` only (its
+    state normalizer starts empty, i.e. as the identity)."""
+    check_policy_config(policy_cfg)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(init_seed)
         enc = PointNetEncoder(pointnet_cfg.pointnet_widths, pointnet_cfg.pointnet_batch_norm) if pointnet_cfg is not None else None
-        policy = GaussianPolicy(state_dim, action_dim, policy_cfg.policy_hidden, policy_cfg.init_log_std, enc)
+        policy = GaussianPolicy(state_dim, action_dim, policy_cfg.policy_hidden, policy_cfg.init_log_std, enc, policy_cfg.min_log_std)
     return policy.eval()
 
 
@@ -236,6 +278,8 @@ class Trainer:
             raise IladBenchError(f"method {spec.method} needs demonstrations but the context has no load_demos; the harness must provide it when needs_demos(cfg) is true")
         if cfg.trajectories_per_iter < 1 or cfg.num_envs < 1 or cfg.iterations < 0:
             raise IladBenchError("iterations >= 0, trajectories_per_iter >= 1 and num_envs >= 1 are required")
+        check_npg_config(cfg)
+        self.obs_norm = resolve_obs_norm(cfg, spec.method, spec.needs_demos)
         self.cfg, self.spec, self.ctx = cfg, spec, ctx
         self.device = ctx.device
         self.obs_keys = ("state", "object_pointcloud") if spec.use_pointcloud else ("state",)
@@ -265,6 +309,7 @@ class Trainer:
             "horizon": self.horizon,
             "policy_cfg": part_config(PolicyConfig, self.cfg),
             "pointnet_cfg": part_config(PointNetConfig, self.cfg) if self.spec.use_pointcloud else None,
+            "obs_norm": self.obs_norm,
             "policy": self.policy.state_dict(),
             "value": self.value.state_dict(),
             "value_opt": self.value_opt.state_dict(),
@@ -274,7 +319,10 @@ class Trainer:
 
     def _load(self, state: dict[str, Any]) -> None:
         if state.get("format") != CHECKPOINT_FORMAT or state.get("method") != self.spec.method:
-            raise IladBenchError(f"checkpoint in {self.ctx.run_dir} is not a {self.spec.method} checkpoint (format {CHECKPOINT_FORMAT}); use a fresh run folder")
+            raise IladBenchError(
+                f"checkpoint in {self.ctx.run_dir} (method {state.get('method')!r}, format {state.get('format')!r}) is not a "
+                f"{self.spec.method} checkpoint of format {CHECKPOINT_FORMAT}; use a fresh run folder"
+            )
         if (state["state_dim"], state["action_dim"]) != (self.state_dim, self.action_dim):
             raise IladBenchError(f"checkpoint dims {state['state_dim']}/{state['action_dim']} do not match the task's {self.state_dim}/{self.action_dim}; use a fresh run folder")
         self.policy.load_state_dict(state["policy"])
@@ -302,10 +350,18 @@ class Trainer:
                 start = int(latest[1]["iteration"])
             else:
                 start = 0
+                if self.demos is not None and self.obs_norm != "none":
+                    # mjrl's BC: the policy's input shift / scale from the demo states, before cloning
+                    self.policy.obs_norm.fit(self.demos.obs["state"])
                 if spec.pretrain:
                     assert self.demos is not None
                     loss = bc_pretrain(self.policy, self.demos.obs, self.demos.actions, cfg, torch_generator(ctx.seed, 3))  # type: ignore[arg-type]
-                    ctx.logger.info(f"{spec.method}: BC pre-training on {len(self.demos)} demo pairs, final loss {loss:.4f}")
+                    if cfg.init_log_std_from_demos:
+                        self.policy.set_log_std_from_actions_(self.demos.actions)
+                    ctx.logger.info(
+                        f"{spec.method}: BC pre-training on {len(self.demos)} demo pairs, final loss {loss:.4f}; "
+                        f"state normalization {self.obs_norm}, initial log std mean {float(self.policy.log_std.detach().mean()):.3f}"
+                    )
                     ctx.checkpoints.save(0, self.state(0))
             agent = PolicyAgent(self.policy, self.device, ctx.seed)
             for k in range(start, cfg.iterations):
@@ -342,6 +398,10 @@ class Trainer:
         obs = batch.flat_obs()
         acts = batch.flat(batch.actions)
         metrics: dict[str, float] = {}
+        if self.obs_norm == "running":
+            # Before anything learns from this batch: every log-prob of this iteration (old and
+            # new, rollouts and demos) and the joint-learning update see the same normalization.
+            self.policy.obs_norm.update(obs["state"])
         # Alg. 1 lines 5-6: every T iterations, theta_pc by Eq. 2 on the fresh rollouts.
         if spec.use_pointcloud and spec.joint_learning_interval > 0 and k % spec.joint_learning_interval == 0:
             metrics["bc_joint_loss"] = joint_learning_update(self.policy, obs, acts, cfg, gen)  # type: ignore[arg-type]
@@ -386,7 +446,7 @@ class Trainer:
         def kl() -> torch.Tensor:
             return gaussian_kl(mean_old, log_std_old, self.policy.mean_from_features(feats), self.policy.log_std).mean()
 
-        metrics.update(npg_step(self.policy.policy_parameters(), surrogate, kl, cfg))
+        metrics.update(npg_step(self.policy.policy_parameters(), surrogate, kl, cfg, project=self.policy.clamp_log_std_))
         # Baseline (and critic) fit on the rollout returns (after the step, as mjrl does).
         s_flat, t_flat, r_flat = batch.flat(state_bt), batch.flat(t_bt), batch.flat(ret_bt)
         self.value.norm.update(s_flat)
@@ -402,6 +462,7 @@ class Trainer:
             episode_length=float(batch.valid.sum(1).float().mean()),
             env_steps=float(batch.num_steps),
             log_std_mean=float(self.policy.log_std.detach().mean()),
+            log_std_min=float(self.policy.log_std.detach().min()),
             time_sim_s=batch.env_time_s,
             time_policy_s=t_rollout - batch.env_time_s,
             time_learn_s=t_learn,

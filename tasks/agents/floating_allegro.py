@@ -163,19 +163,105 @@ def floating_allegro_urdf() -> Path:
 # ManiSkill agent
 # ---------------------------------------------------------------------------------------------
 
-#: Bounds of one normalized `pd_joint_delta_pos` step (action +-1): base translation (m),
-#: base rotation (rad), finger joints (rad). At 20 Hz: 0.4 m/s, 2 rad/s, 4 rad/s.
+#: The control modes (ManiSkill's per-group controller dicts, as its multi-part agents have them).
+#: `pd_base_delta_finger_pos` (default, interface v2): the 6 base joints move by bounded deltas
+#: from their current values (2 cm / 0.1 rad per step at action +-1), the 16 fingers take
+#: *absolute* joint targets, action -1..1 mapped over each joint's limits (middle + a x
+#: half-range), as the authors' code and DexPoint drive them: a constant action holds a grasp, and
+#: exploration noise moves a target about its mean instead of integrating into a drift.
+#: `pd_joint_delta_pos` (interface v1, the first datasets and results): every joint by deltas;
+#: kept so that old datasets replay and `ilad-bench bench control` can compare the two.
+#: `pd_joint_pos`: absolute targets for all 22 joints (base targets relative to the root pose).
+CONTROL_MODE = "pd_base_delta_finger_pos"
+LEGACY_CONTROL_MODE = "pd_joint_delta_pos"
+CONTROL_MODES: tuple[str, ...] = (CONTROL_MODE, LEGACY_CONTROL_MODE, "pd_joint_pos")
+#: Interface version of each control mode (part of demo dataset keys and results' settings).
+INTERFACE_VERSION: dict[str, int] = {LEGACY_CONTROL_MODE: 1, CONTROL_MODE: 2, "pd_joint_pos": 3}
+
+#: Bounds of one normalized delta step (action +-1): base translation (m), base rotation (rad),
+#: finger joints (rad, v1 only). At 20 Hz: 0.4 m/s, 2 rad/s, 4 rad/s.
 DELTA_TRANSLATION = 0.02
 DELTA_ROTATION = 0.1
 DELTA_FINGER = 0.2
 
 #: PD drive gains (stiffness, damping, force limit). The hand's links have gravity disabled
 #: (a floating hand stands for an arm holding it). Base translation: a 0.5 kg object sags the
-#: hand by m g / k = 0.5 mm. Fingers: the Allegro's effort limit (10 Nm); stiffer fingers
-#: (1e3) measured worse in the scripted grasp (objects squeezed out), see docs/tasks.md.
+#: hand by m g / k = 0.5 mm. Fingers: the Allegro's effort limit (10 Nm).
 BASE_TRANSLATION_GAINS = (1e4, 3e2, 500.0)
 BASE_ROTATION_GAINS = (1e3, 3e1, 200.0)
+#: Finger drives of interface v1: stiffer fingers (1e3) measured worse in the scripted grasp
+#: (objects squeezed out), see docs/tasks.md. With damping 10 the (nearly massless) fingers follow
+#: a new target within a few substeps (time constant damping / stiffness = 33 ms).
+FINGER_GAINS_V1 = (3e2, 1e1, 10.0)
+#: Finger drives of interface v2: the same gains. DexPoint's (200, 60) and damping 30 were
+#: measured worse with the oracle (0.30-0.40 success on bottles, against 0.75: heavily damped
+#: fingers approach a lead-limited target slowly); docs/tasks.md, "Control".
 FINGER_GAINS = (3e2, 1e1, 10.0)
+#: Interface v2 holds each finger's drive target within this distance (rad) of the finger's
+#: position. Measured with the scripted oracle on bottles (same gains, targets ramped closed): a
+#: target at the closed pose, up to 1.1 rad past the contact, squeezes lying objects out (0.35
+#: success_at_end), one 0.2 rad past it holds them (0.75, as v1, whose delta step at action +1
+#: is 0.2 rad). The force limit alone does not make the two equal.
+FINGER_MAX_LEAD = 0.2
+#: alpha of interface v2's command filter c_t = alpha c_{t-1} + (1 - alpha) target(a_t): per-step
+#: exploration noise on the (mid-range) abduction and thumb-rotation targets is what breaks a
+#: carry; measured (oracle, bottles, noise std 0 / 0.37): alpha 0 0.75 / 0.05, 0.5 0.70 / 0.00,
+#: 0.75 0.60 / 0.30.
+FINGER_SMOOTHING = 0.75
+
+
+def delta_scale() -> np.ndarray:
+    """(22,) joint change at action +1 of the v1 delta interface (base, then fingers)."""
+    return np.array([DELTA_TRANSLATION] * 3 + [DELTA_ROTATION] * 3 + [DELTA_FINGER] * len(FINGER_JOINT_NAMES))
+
+
+def _xml_joint_limits() -> dict[str, tuple[float, float]]:
+    """Finger joint limits read from the wheel's Allegro URDF (what PhysX loads)."""
+    tree = ET.parse(wheel_allegro_urdf())
+    out = {}
+    for j in tree.getroot().iter("joint"):
+        lim = j.find("limit")
+        if lim is not None and j.get("type") == "revolute":
+            out[j.get("name")] = (float(lim.get("lower")), float(lim.get("upper")))
+    return out
+
+
+_LIMITS: np.ndarray | None = None
+
+
+def joint_limits() -> np.ndarray:
+    """(22, 2) float32 [lower, upper] of every joint in `JOINT_NAMES` order (base: the floating
+    chain's limits; fingers: the Allegro URDF's), the same as the articulation's qlimits."""
+    global _LIMITS
+    if _LIMITS is None:
+        xml = _xml_joint_limits()
+        base = [(-BASE_TRANSLATION_LIMIT, BASE_TRANSLATION_LIMIT)] * 3 + [(-BASE_ROTATION_LIMIT, BASE_ROTATION_LIMIT)] * 3
+        _LIMITS = np.array(base + [xml[n] for n in FINGER_JOINT_NAMES], dtype=np.float32)
+    return _LIMITS.copy()
+
+
+def joint_targets_to_action(target: torch.Tensor, qpos: torch.Tensor, control_mode: str = CONTROL_MODE) -> torch.Tensor:
+    """The normalized action (B, 22) in [-1, 1] of `control_mode` that drives the joints from
+    `qpos` towards `target` (both (B, 22)): the inverse of the controllers' mapping, clipped
+    (a delta joint further than one step away moves one full step)."""
+    if control_mode not in CONTROL_MODES:
+        from ilad_bench.errors import unknown_choice
+
+        raise unknown_choice("control mode", control_mode, CONTROL_MODES)
+    dev = qpos.device
+    scale = torch.as_tensor(delta_scale(), dtype=torch.float32, device=dev)
+    lim = torch.as_tensor(joint_limits(), device=dev)
+    mid, half = (lim[:, 0] + lim[:, 1]) / 2, (lim[:, 1] - lim[:, 0]) / 2
+    delta = (target - qpos) / scale
+    absolute = (target - mid) / half
+    if control_mode == LEGACY_CONTROL_MODE:
+        a = delta
+    elif control_mode == CONTROL_MODE:
+        a = torch.cat([delta[:, :6], absolute[:, 6:]], dim=1)
+    else:
+        a = absolute
+    return a.clamp(-1.0, 1.0)
+
 
 #: High-friction fingertip material (static, dynamic, restitution), as the wheel's Allegro agent.
 FINGERTIP_FRICTION = (2.0, 1.5, 0.0)
@@ -212,6 +298,45 @@ def _register_agent_class() -> type:
     class FastPDJointPosControllerConfig(PDJointPosControllerConfig):
         controller_cls = FastPDJointPosController
 
+    class PDJointPosLeadController(FastPDJointPosController):
+        """Absolute joint targets (action -1..1 over the joint limits), each held within `max_lead`
+        of the joint's current position: a target far past a contact presses like one just past
+        it (see `FINGER_MAX_LEAD`)."""
+
+        def set_action(self, action):
+            action = self._preprocess_action(action)
+            self._step = 0
+            self._start_qpos = self.qpos
+            lead, alpha = self.config.max_lead, self.config.smoothing
+            wanted = torch.broadcast_to(action, self._start_qpos.shape)
+            if alpha > 0:  # first-order filter of the commanded targets (state: the last command)
+                wanted = alpha * self._command + (1 - alpha) * wanted
+            self._command = wanted.clone()
+            self._target_qpos = torch.clamp(wanted, self._start_qpos - lead, self._start_qpos + lead).clone()
+            self.set_drive_targets(self._target_qpos)
+
+        def reset(self):
+            super().reset()
+            cmd = getattr(self, "_command", None)
+            if cmd is None:
+                self._command = self.qpos.clone()
+            else:
+                self._command[self.scene._reset_mask] = self.qpos[self.scene._reset_mask].clone()
+
+        def get_state(self) -> dict:
+            return {"command": self._command}
+
+        def set_state(self, state: dict):
+            self._command = torch.as_tensor(state["command"], device=self.device).clone()
+
+    @dataclasses.dataclass
+    class PDJointPosLeadControllerConfig(PDJointPosControllerConfig):
+        max_lead: float = FINGER_MAX_LEAD
+        """Most distance (rad) of a drive target from the joint's position."""
+        smoothing: float = FINGER_SMOOTHING
+        """alpha of the command filter c_t = alpha c_{t-1} + (1 - alpha) target(a_t); 0: none."""
+        controller_cls = PDJointPosLeadController
+
     class FloatingAllegroHandRight(BaseAgent):
         """Floating right Allegro hand (22 DoF). See the module docstring for frames and joint order."""
 
@@ -234,17 +359,29 @@ def _register_agent_class() -> type:
 
         @property
         def _controller_configs(self):
-            n_f = len(FINGER_JOINT_NAMES)
-            gains = [BASE_TRANSLATION_GAINS] * 3 + [BASE_ROTATION_GAINS] * 3 + [FINGER_GAINS] * n_f
-            stiffness = [g[0] for g in gains]
-            damping = [g[1] for g in gains]
-            force = [g[2] for g in gains]
-            delta = np.array([DELTA_TRANSLATION] * 3 + [DELTA_ROTATION] * 3 + [DELTA_FINGER] * n_f)
-            joint_delta_pos = FastPDJointPosControllerConfig(
-                list(JOINT_NAMES), list(-delta), list(delta), stiffness, damping, force, use_delta=True
-            )
-            joint_pos = FastPDJointPosControllerConfig(list(JOINT_NAMES), None, None, stiffness, damping, force)
-            return deepcopy_dict(dict(pd_joint_delta_pos=joint_delta_pos, pd_joint_pos=joint_pos))
+            base, fingers = list(BASE_JOINT_NAMES), list(FINGER_JOINT_NAMES)
+            n_f = len(fingers)
+
+            def gains(finger_gains):
+                g = [BASE_TRANSLATION_GAINS] * 3 + [BASE_ROTATION_GAINS] * 3 + [finger_gains] * n_f
+                return [x[0] for x in g], [x[1] for x in g], [x[2] for x in g]
+
+            delta = delta_scale()
+            # v2: base by bounded deltas, fingers by absolute targets over their joint limits
+            k2, d2, f2 = gains(FINGER_GAINS)
+            base_delta = FastPDJointPosControllerConfig(base, list(-delta[:6]), list(delta[:6]), k2[:6], d2[:6], f2[:6],
+                                                        use_delta=True)
+            finger_pos = PDJointPosLeadControllerConfig(fingers, None, None, k2[6:], d2[6:], f2[6:],
+                                                        max_lead=FINGER_MAX_LEAD, smoothing=FINGER_SMOOTHING)
+            # v1: every joint by deltas, the v1 finger gains
+            k1, d1, f1 = gains(FINGER_GAINS_V1)
+            joint_delta_pos = FastPDJointPosControllerConfig(list(JOINT_NAMES), list(-delta), list(delta), k1, d1, f1, use_delta=True)
+            joint_pos = FastPDJointPosControllerConfig(list(JOINT_NAMES), None, None, k2, d2, f2)
+            return deepcopy_dict({
+                CONTROL_MODE: dict(base=base_delta, fingers=finger_pos),
+                LEGACY_CONTROL_MODE: joint_delta_pos,
+                "pd_joint_pos": joint_pos,
+            })
 
         def _after_init(self) -> None:
             links = self.robot.get_links()
@@ -298,5 +435,6 @@ def base_qpos(position: "np.ndarray | list[float]", euler_xyz: "np.ndarray | lis
 __all__ = [
     "AGENT_UID", "BASE_JOINT_NAMES", "FINGER_JOINT_NAMES", "JOINT_NAMES", "NUM_DOF",
     "FINGERTIP_LINK_NAMES", "PALM_LINK_NAME", "KEYPOINT_LINK_NAMES", "floating_allegro_urdf",
-    "wheel_allegro_urdf", "register_agent", "base_qpos",
+    "wheel_allegro_urdf", "register_agent", "base_qpos", "CONTROL_MODE", "LEGACY_CONTROL_MODE", "CONTROL_MODES",
+    "INTERFACE_VERSION", "delta_scale", "joint_limits", "joint_targets_to_action",
 ]

@@ -1,0 +1,166 @@
+"""How a dataset's demos end (issue 11): the hand's end state relative to the object and the
+target grasp, and *liftability*, the share of end states from which the scripted oracle's
+lift-and-carry succeeds (`ilad-bench demos info`; docs/demos.md, "Demo end: closed grasp").
+
+Liftability restores each demo's last env state (the task's `set_state_dict`: sim, task variables
+and the v2 finger filter's last command) into a task env of the dataset's objects and control
+mode, runs `RelocateOracle(start="close")` (close where the hand is, lift 8 cm, carry to the
+goal, closed loop) for `LIFT_STEPS` control steps and reads `success` (object within 0.1 m of
+the goal) and `lifted` at the last step. `grip` says what the fingers do meanwhile:
+  "demo"    (the headline `liftability`) the fingers keep the demo's last finger command (the v2
+            controller's filtered target, restored with the state; the final finger joints where
+            none is saved): the oracle's lift and carry of the grasp the demo ends in;
+  "oracle"  (`liftability_oracle_grip`) the oracle's own closing: targets ramped from the
+            fingers' end pose to the scripted `CLOSED_FINGERS` over 8 steps, so a synthesized
+            grasp's finger configuration is replaced by the scripted one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING
+
+import h5py
+import numpy as np
+
+from ilad_bench.errors import IladBenchError
+
+if TYPE_CHECKING:
+    import torch
+
+    from ilad_bench.demos.dataset import Dataset
+    from ilad_bench.tasks.oracle import OracleConfig
+
+#: Oracle steps from a demo's end state: its close (12 steps), lift (at most 10) and a carry of
+#: the rest; a demo uses at most 60 planner + closing steps of the task's 100-step horizon, so
+#: this is about what an episode has left after a demo, kept fixed so that datasets compare.
+LIFT_STEPS = 60
+#: What the fingers do during the oracle's lift-and-carry (see the module docstring).
+GRIPS = ("demo", "oracle")
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoEnd:
+    """A demo's last state."""
+
+    palm_object_distance: float
+    """Palm centre to the object's centre of mass (m)."""
+    finger_error: float | None
+    """Mean absolute difference of the 16 finger joints from the target grasp's (rad); None
+    without a target grasp (the "w/o grasp poses" ablation)."""
+    touching: bool | None
+    """The task's hand-object contact at the last step; None where not recorded (datasets made
+    before the closing phase)."""
+
+
+def demo_ends(ds: Dataset) -> list[DemoEnd]:
+    """The last state of every demo of `ds`, read from its file (no simulation)."""
+    from ilad_bench.tasks.relocate import state_slices
+
+    sl = state_slices()
+    out = []
+    with h5py.File(ds.path, "r") as f:
+        for ep in ds.episodes:
+            g = f[f"traj_{ep['episode_id']}"]
+            last = np.asarray(g["obs/state"][-1])
+            target = np.asarray(g["target_qpos"]) if "target_qpos" in g else np.full(22, np.nan)
+            fingers = last[sl["hand_qpos"]][6:]
+            err = float(np.abs(fingers - target[6:]).mean()) if np.isfinite(target).all() else None
+            touching = bool(g["touching"][-1]) if "touching" in g else None
+            out.append(DemoEnd(float(np.linalg.norm(last[sl["palm_to_object"]])), err, touching))
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Liftability:
+    """Oracle lift-and-carry from the demos' end states."""
+
+    steps: int
+    """Oracle steps run from each end state."""
+    grip: str
+    """What the fingers did (`GRIPS`)."""
+    success: list[bool]
+    """Per demo tried: success at the last oracle step."""
+    lifted: list[bool]
+    """Per demo tried: the object lifted (held above its resting height) at the last step."""
+
+    @property
+    def demos(self) -> int:
+        """Demos tried."""
+        return len(self.success)
+
+    @property
+    def rate(self) -> float:
+        """Liftability: the share of end states from which the oracle succeeds (0 for no demos)."""
+        return float(np.mean(self.success)) if self.success else 0.0
+
+    @property
+    def lifted_rate(self) -> float:
+        """The share of end states from which the oracle ends holding the object up."""
+        return float(np.mean(self.lifted)) if self.lifted else 0.0
+
+
+def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = None, oracle: OracleConfig | None = None,
+                grip: str = "demo") -> Liftability:
+    """Run the oracle's close-lift-carry from the end state of each of the first `max_demos`
+    demos of `ds` (None: all) for `steps` control steps, the fingers as `grip` says (see the
+    module docstring)."""
+    from ilad_bench.demos.dataset import state_at
+    from ilad_bench.demos.sim import make_task_env
+    from ilad_bench.errors import unknown_choice
+    from ilad_bench.tasks.agents import floating_allegro as fa
+    from ilad_bench.tasks.oracle import RelocateOracle
+    from ilad_bench.tasks.relocate import state_slices
+
+    if grip not in GRIPS:
+        raise unknown_choice("liftability grip", grip, GRIPS)
+    if steps < 1:
+        raise IladBenchError(f"liftability needs at least 1 oracle step (got {steps})")
+    category = ds.meta.get("category")
+    if category is None:
+        raise IladBenchError(f"{ds.path} has no ilad metadata (category); was it made by `ilad-bench demos generate`?")
+    eps = ds.episodes if max_demos is None else ds.episodes[: max(0, max_demos)]
+    modes = {ep.get("control_mode") for ep in eps}
+    if len(modes) > 1:
+        raise IladBenchError(f"{ds.path} mixes control modes {sorted(map(str, modes))}; liftability restores one env for all demos")
+    kw = ds.info["env_info"]["env_kwargs"]
+    success, lifted = [], []
+    if not eps:
+        return Liftability(steps, grip, success, lifted)
+    mode = modes.pop() or kw["control_mode"]
+    env = make_task_env(category, kw["object_ids"], kw["split"], control_mode=mode)
+    try:
+        u = env.unwrapped
+        policy = RelocateOracle(oracle, control_mode=mode, start="close")
+        hand = state_slices()["hand_qpos"]
+        with h5py.File(ds.path, "r") as f:
+            for ep in eps:
+                g = f[f"traj_{ep['episode_id']}"]
+                env.reset(seed=ep["episode_seed"])
+                state = state_at(g["env_states"], -1)
+                u.set_state_dict(state)
+                obs = u.get_obs()
+                policy.reset()
+                held = _finger_command(state, obs["state"][:, hand][:, 6:]) if grip == "demo" else None
+                info: dict = {}
+                for _ in range(steps):
+                    if held is None:
+                        action = policy.act(obs)
+                    else:
+                        target = policy.targets(obs)
+                        target[:, 6:] = held
+                        action = fa.joint_targets_to_action(target, obs["state"][:, hand].float().cpu(), mode)
+                    obs, _, terminated, _, info = env.step(action)
+                    if bool(terminated[0]):  # the task's fail (blow-up): no success
+                        break
+                success.append(bool(info["success"][0]) and not bool(info["fail"][0]))
+                lifted.append(bool(info["lifted"][0]))
+    finally:
+        env.close()
+    return Liftability(steps, grip, success, lifted)
+
+
+def _finger_command(state: dict, fingers: "torch.Tensor") -> "torch.Tensor":
+    """(1, 16) the fingers' last drive command saved in `state` (v2), else their positions."""
+    saved = state.get("controller", {}).get("fingers", {}).get("command")
+    return (saved if saved is not None else fingers).reshape(1, -1).float().cpu().clone()

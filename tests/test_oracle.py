@@ -1,0 +1,134 @@
+"""The scripted oracle (ilad_bench.tasks.oracle), its method plugin `scripted` and
+`ilad-bench bench control`: geometry and interface checks (fast), the control benchmark on a tiny
+budget (fast), and the oracle's success per category (slow)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+from ilad_bench.errors import IladBenchError
+from ilad_bench.io import read_json
+from ilad_bench.tasks.agents import floating_allegro as fa
+from ilad_bench.tasks.bench_control import INTERFACES, BenchControlConfig, NoisyAgent, measure, oracle_episodes, write
+from ilad_bench.tasks.oracle import OracleConfig, RelocateOracle, object_box
+
+CATEGORIES = ("bottle", "remote", "mug", "can", "camera")
+#: The oracle's floor per category (success_at_end, default control mode, train objects).
+MIN_SUCCESS = 0.4
+
+
+def _box_surface(half: torch.Tensor, n: int = 600, seed: int = 0) -> torch.Tensor:
+    """(n, 3) points on the faces of the box [-half, half] (its corners included)."""
+    g = torch.Generator().manual_seed(seed)
+    pts = (torch.rand(n, 3, generator=g) * 2 - 1) * half
+    face = torch.randint(0, 3, (n,), generator=g)
+    sign = torch.where(torch.rand(n, generator=g) < 0.5, -1.0, 1.0)
+    pts[torch.arange(n), face] = sign * half[face]
+    corners = torch.tensor([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=torch.float32)
+    return torch.cat([pts, corners * half])
+
+
+def _quat(axis: tuple[float, float, float], angle: float) -> torch.Tensor:
+    a = torch.tensor(axis, dtype=torch.float32)
+    a = a / torch.linalg.norm(a)
+    return torch.cat([torch.tensor([math.cos(angle / 2)]), math.sin(angle / 2) * a])
+
+
+def test_object_box_of_a_rotated_box() -> None:
+    from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
+
+    half = torch.tensor([0.10, 0.04, 0.02])
+    local = _box_surface(half)
+    # env 0: lying flat, yawed 30 deg; env 1: rolled 90 deg about x (stands on a long side face).
+    # The centre of mass sits 1 cm off the box centre along the box's x (extents do not change).
+    quats = torch.stack([_quat((0, 0, 1), math.radians(30)), _quat((1, 0, 0), math.pi / 2)])
+    offset = torch.tensor([0.01, 0.0, 0.0])
+    clouds, coms = [], []
+    for q, lowest in zip(quats, (0.02, 0.04)):
+        world = quaternion_apply(q.expand(len(local), 4), local) + torch.tensor([0.05, -0.03, lowest])  # bottom at z = 0
+        clouds.append(world)
+        coms.append(quaternion_apply(q, offset) + torch.tensor([0.05, -0.03, lowest]))
+    ext, height = object_box(torch.stack(clouds), torch.stack(coms), quats)
+    torch.testing.assert_close(ext, (2 * half).expand(2, 3), atol=1e-5, rtol=0)
+    # centre height above the lowest point: the bottom face lies at z = 0, the centre of mass
+    # at the half thickness across it (the x offset is horizontal in both poses)
+    torch.testing.assert_close(height, torch.tensor([0.02, 0.04]), atol=1e-5, rtol=0)
+
+
+def test_oracle_refuses_unknown_control_mode() -> None:
+    with pytest.raises(IladBenchError, match="control mode"):
+        RelocateOracle(control_mode="pd_ee_delta_pose")
+
+
+def test_noisy_agent_is_seeded_and_clipped() -> None:
+    class Const:
+        def act(self, obs: dict, deterministic: bool = True) -> torch.Tensor:
+            return torch.full((3, 22), 0.9)
+
+    a, b = NoisyAgent(Const(), 0.5, seed=7), NoisyAgent(Const(), 0.5, seed=7)
+    x, y = a.act({}), b.act({})
+    assert torch.equal(x, y) and x.shape == (3, 22)
+    assert float(x.max()) <= 1.0 and float(x.min()) >= -1.0 and bool((x == 1.0).any())
+    assert torch.equal(NoisyAgent(Const(), 0.0).act({}), torch.full((3, 22), 0.9))
+    with pytest.raises(IladBenchError, match="negative"):
+        NoisyAgent(Const(), -0.1)
+
+
+def test_scripted_method_trains_nothing_and_drives_the_task_control_mode(tmp_path: Path) -> None:
+    from ilad_bench.learning.context import local_context
+    from ilad_bench.methods import load_method
+    from ilad_bench.tasks import RelocateTaskFactory
+
+    spec = load_method("scripted")
+    assert not spec.needs_demos(spec.config_cls()) and spec.variant(spec.config_cls()) == ""
+    cfg = spec.config_cls(lift=0.1)
+    for env_kwargs, mode in (({}, fa.CONTROL_MODE), ({"control_mode": fa.LEGACY_CONTROL_MODE}, fa.LEGACY_CONTROL_MODE)):
+        ctx = local_context(RelocateTaskFactory("bottle", env_kwargs=env_kwargs), tmp_path / mode, seed=0)
+        spec.train(cfg, ctx)
+        spec.train(cfg, ctx)  # resumed: the checkpoint is there, nothing happens
+        it, state = ctx.checkpoints.latest()
+        assert it == 0 and ctx.checkpoints.iterations() == [0]
+        agent = spec.load_agent(cfg, state, ctx)
+        assert isinstance(agent, RelocateOracle) and agent.control_mode == mode and agent.cfg.lift == 0.1
+    with pytest.raises(IladBenchError, match="not a scripted-oracle checkpoint"):
+        spec.load_agent(cfg, {"format": "other"}, ctx)
+
+
+def test_bench_control_table_shape(tmp_path: Path) -> None:
+    cfg = BenchControlConfig(categories=("can",), noise=(0.37,), episodes=2, objects=2)
+    rows = measure(cfg)
+    assert len(rows) == 1
+    row = rows[0]
+    assert row["category"] == "can" and row["noise"] == 0.37 and row["episodes"] == 2
+    for label in INTERFACES:
+        for key in ("success_at_end", "lifted_at_end"):
+            v = row[f"{label}_{key}"]
+            assert 0.0 <= v <= 1.0 and v * 2 == round(v * 2)  # a fraction of 2 episodes
+    write(rows, tmp_path / "control.json", {"config": {"episodes": 2}})
+    assert read_json(tmp_path / "control.json")["rows"] == rows
+    write(rows, tmp_path / "control.csv", {})
+    lines = (tmp_path / "control.csv").read_text().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("category,noise,episodes,v1_success_at_end")
+    with pytest.raises(IladBenchError, match=".json or .csv"):
+        write(rows, tmp_path / "control.txt", {})
+
+
+def test_bench_control_is_listed() -> None:
+    from ilad_bench.commands.bench import BENCHMARKS
+
+    assert BENCHMARKS["control"][0] == "ilad_bench.tasks.bench_control:main"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_oracle_success_per_category(category: str) -> None:
+    """20 episodes on the training objects (seeds 0..19), default control mode, no noise."""
+    cfg = OracleConfig()
+    res = oracle_episodes(category, fa.CONTROL_MODE, (0.0,), episodes=20, split="train", seed=0, oracle_cfg=cfg)[0.0]
+    assert res["success_at_end"] >= MIN_SUCCESS, (
+        f"{category}: scripted oracle success_at_end {res['success_at_end']:.2f} < {MIN_SUCCESS} "
+        f"(lifted_at_end {res['lifted_at_end']:.2f}, default oracle settings)")
