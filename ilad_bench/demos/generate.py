@@ -160,8 +160,7 @@ class DemoSpec:
 
     def config(self) -> dict[str, Any]:
         """Everything that determines the demos (hashed into the folder name)."""
-        from ilad_bench.tasks.agents.floating_allegro import (CONTROL_MODE, FINGER_GAINS, FINGER_MAX_LEAD,
-                                                              FINGER_SMOOTHING, INTERFACE_VERSION)
+        from ilad_bench.tasks.agents.floating_allegro import INTERFACE_VERSION, interface_key
         from ilad_bench.tasks.objects import OBJECT_FRICTION, PhysicsSettings
 
         # The task's physics is part of the key: demos simulated under other contact settings or
@@ -169,10 +168,8 @@ class DemoSpec:
         physics = {"settings": PhysicsSettings().settle_key(), "object_friction": list(OBJECT_FRICTION)}
         # The hand's control interface too (v1: all deltas; v2: absolute finger targets): actions
         # recorded under one mean something else under the other. v1 keys stay as they were.
-        interface = INTERFACE_VERSION[CONTROL_MODE]
-        if interface != 1:
-            physics["interface"] = {"control_mode": CONTROL_MODE, "version": interface,
-                                    "finger": [*FINGER_GAINS, FINGER_MAX_LEAD, FINGER_SMOOTHING]}
+        if INTERFACE_VERSION[CONTROL_MODE] != 1:
+            physics["interface"] = interface_key(CONTROL_MODE)
         spec = dataclasses.asdict(self)
         for key, default in (("backend", "physx_cpu"), ("execute", "best")):
             if spec[key] == default:  # defaults leave the hash of earlier datasets alone

@@ -16,6 +16,7 @@ replay from its initial state produces. Rollout simulators (`ilad_bench.demos.ce
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Any
 
@@ -25,7 +26,7 @@ import torch
 from ilad_bench.demos.hand_model import HandModel, wrist_to_float_qpos
 from ilad_bench.errors import IladBenchError
 
-from ilad_bench.tasks.agents.floating_allegro import CONTROL_MODE  # noqa: E402  (the demos' control mode: interface v2)
+from ilad_bench.tasks.agents.floating_allegro import CONTROL_MODE  # the demos' control mode (interface v2)
 
 
 def env_id_for(category: str) -> str:
@@ -87,6 +88,33 @@ class StepActionRolloutSim:
         return torch.stack(kps).cpu().float(), torch.stack(objs).cpu().float()
 
 
+@dataclasses.dataclass
+class _Group:
+    """One PD joint controller of the task's control mode, as `CPURolloutSim` drives it."""
+
+    uid: str | None
+    """Its name in the combined controller (None: the mode is a single controller)."""
+    dof: np.ndarray
+    """Indices of its joints in qpos."""
+    actions: slice
+    """Its part of the action vector."""
+    low: torch.Tensor
+    high: torch.Tensor
+    """Its action space before normalization (what `clip_and_scale_action` maps -1..1 to)."""
+    kind: str
+    """"delta" (qpos + action), "lead" (absolute, held within `lead` of qpos) or "absolute"."""
+    lead: float | None
+    alpha: float
+    """The command filter's alpha (lead controllers; 0: none)."""
+    joints: list
+    """Its PhysX joints."""
+
+    @property
+    def filtered(self) -> bool:
+        """Whether its command passes the first-order filter (state: the last command)."""
+        return self.kind == "lead" and self.alpha > 0
+
+
 class CPURolloutSim:
     """Candidates one after another in a planning copy of the task (physx_cpu), stepped lean.
 
@@ -117,19 +145,20 @@ class CPURolloutSim:
         if u.gpu_sim_enabled:
             raise IladBenchError("CPURolloutSim needs a physx_cpu planning env; use GPURolloutSim for physx_cuda")
         ctrl = u.agent.controller
-        parts = list(ctrl.controllers.values()) if isinstance(ctrl, CombinedController) else [ctrl]
-        self._groups = []  # per sub-controller: (dof indices, action slice, low, high, kind, lead, alpha)
+        parts = list(ctrl.controllers.items()) if isinstance(ctrl, CombinedController) else [(None, ctrl)]
+        self._groups: list[_Group] = []
         start = 0
-        for c in parts:
+        for uid, c in parts:
             cfg = getattr(c, "config", None)
             if not isinstance(c, PDJointPosController) or cfg.use_target or cfg.interpolate or not cfg.normalize_action:
                 raise IladBenchError(f"CPURolloutSim drives normalized PD joint controllers without targets or interpolation; got {c!r}")
             n = len(c.joints)
             lead = getattr(cfg, "max_lead", None)
-            kind = "delta" if cfg.use_delta else ("lead" if lead is not None else "absolute")
-            self._groups.append((np.asarray(c.active_joint_indices.cpu().numpy()), slice(start, start + n), c.action_space_low.cpu(),
-                                 c.action_space_high.cpu(), kind, lead, float(getattr(cfg, "smoothing", 0.0)), [j._objs[0] for j in c.joints],
-                                 next((uid for uid, cc in getattr(ctrl, "controllers", {}).items() if cc is c), None)))
+            self._groups.append(_Group(
+                uid=uid, dof=np.asarray(c.active_joint_indices.cpu().numpy()), actions=slice(start, start + n),
+                low=c.action_space_low.cpu(), high=c.action_space_high.cpu(),
+                kind="delta" if cfg.use_delta else ("lead" if lead is not None else "absolute"),
+                lead=lead, alpha=float(getattr(cfg, "smoothing", 0.0)), joints=[j._objs[0] for j in c.joints]))
             start += n
         hooks = ("_before_control_step", "_after_control_step", "_before_simulation_step", "_after_simulation_step")
         overridden = [h for h in hooks if getattr(type(u), h) is not getattr(BaseEnv, h)]
@@ -160,12 +189,12 @@ class CPURolloutSim:
         entity, body = u.obj._objs[0], u.obj._bodies[0]
         acts = torch.as_tensor(actions, dtype=torch.float32)
         # each group's scaled actions for every candidate in one op (as the controllers' set_action)
-        scaled = [clip_and_scale_action(acts[..., sl], low, high).numpy() for _, sl, low, high, *_ in self._groups]
+        scaled = [clip_and_scale_action(acts[..., g.actions], g.low, g.high).numpy() for g in self._groups]
         commands0 = {}
-        for _, _, _, _, kind, _, alpha, _, uid in self._groups:
-            if kind == "lead" and alpha > 0:  # the filter's last command, from the saved controller state
+        for g in self._groups:
+            if g.filtered:  # the filter's last command, from the saved controller state
                 ctl = state.get("controller", {})
-                commands0[uid] = np.asarray((ctl.get(uid, ctl) if uid else ctl)["command"], dtype=np.float32).reshape(-1)
+                commands0[g.uid] = np.asarray((ctl[g.uid] if g.uid else ctl)["command"], dtype=np.float32).reshape(-1)
         kps = np.empty((len(acts), len(self._kp_links), 3), dtype=np.float32)
         raw = np.empty((len(acts), 7), dtype=np.float32)
         art, px = self._art, self._px
@@ -181,18 +210,18 @@ class CPURolloutSim:
             commands = {k: v.copy() for k, v in commands0.items()}
             for step in range(acts.shape[1]):
                 q = art.get_qpos()
-                for g, (idx, _, _, _, kind, lead, alpha, joints, uid) in enumerate(self._groups):
-                    a = scaled[g][n, step]
-                    if kind == "delta":
-                        target = q[idx] + a
-                    elif kind == "lead":
-                        if alpha > 0:
-                            a = np.float32(alpha) * commands[uid] + np.float32(1 - alpha) * a
-                            commands[uid] = a
-                        target = np.clip(a, q[idx] - np.float32(lead), q[idx] + np.float32(lead))
+                for g, a_all in zip(self._groups, scaled):
+                    a = a_all[n, step]
+                    if g.kind == "delta":
+                        target = q[g.dof] + a
+                    elif g.kind == "lead":
+                        if g.filtered:
+                            a = np.float32(g.alpha) * commands[g.uid] + np.float32(1 - g.alpha) * a
+                            commands[g.uid] = a
+                        target = np.clip(a, q[g.dof] - np.float32(g.lead), q[g.dof] + np.float32(g.lead))
                     else:
                         target = a
-                    for joint, value in zip(joints, target.tolist()):
+                    for joint, value in zip(g.joints, target.tolist()):
                         joint.set_drive_target(value)
                 for _ in range(self._substeps):
                     px.step()

@@ -360,9 +360,7 @@ def hand_interface() -> dict[str, Any]:
     never mix with v2's)."""
     from ilad_bench.tasks.agents import floating_allegro as fa
 
-    mode = fa.CONTROL_MODE
-    return {"control_mode": mode, "version": fa.INTERFACE_VERSION[mode],
-            "finger": [*fa.FINGER_GAINS, fa.FINGER_MAX_LEAD, fa.FINGER_SMOOTHING]}
+    return fa.interface_key(fa.CONTROL_MODE)
 
 
 def settings_view(config: dict[str, Any]) -> dict[str, Any]:

@@ -23,6 +23,7 @@ Joint order (qpos, qvel and action order are all the same, see `JOINT_NAMES`):
 
 from __future__ import annotations
 
+import functools
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -226,18 +227,24 @@ def _xml_joint_limits() -> dict[str, tuple[float, float]]:
     return out
 
 
-_LIMITS: np.ndarray | None = None
+@functools.lru_cache(maxsize=1)
+def _joint_limits() -> np.ndarray:
+    xml = _xml_joint_limits()
+    base = [(-BASE_TRANSLATION_LIMIT, BASE_TRANSLATION_LIMIT)] * 3 + [(-BASE_ROTATION_LIMIT, BASE_ROTATION_LIMIT)] * 3
+    return np.array(base + [xml[n] for n in FINGER_JOINT_NAMES], dtype=np.float32)
 
 
 def joint_limits() -> np.ndarray:
     """(22, 2) float32 [lower, upper] of every joint in `JOINT_NAMES` order (base: the floating
     chain's limits; fingers: the Allegro URDF's), the same as the articulation's qlimits."""
-    global _LIMITS
-    if _LIMITS is None:
-        xml = _xml_joint_limits()
-        base = [(-BASE_TRANSLATION_LIMIT, BASE_TRANSLATION_LIMIT)] * 3 + [(-BASE_ROTATION_LIMIT, BASE_ROTATION_LIMIT)] * 3
-        _LIMITS = np.array(base + [xml[n] for n in FINGER_JOINT_NAMES], dtype=np.float32)
-    return _LIMITS.copy()
+    return _joint_limits().copy()
+
+
+def interface_key(control_mode: str = CONTROL_MODE) -> dict:
+    """What identifies a control interface in dataset keys and run configs: the mode, its
+    version and the finger drive settings (gains, lead, filter)."""
+    return {"control_mode": control_mode, "version": INTERFACE_VERSION[control_mode],
+            "finger": [*FINGER_GAINS, FINGER_MAX_LEAD, FINGER_SMOOTHING]}
 
 
 def joint_targets_to_action(target: torch.Tensor, qpos: torch.Tensor, control_mode: str = CONTROL_MODE) -> torch.Tensor:
@@ -436,5 +443,5 @@ __all__ = [
     "AGENT_UID", "BASE_JOINT_NAMES", "FINGER_JOINT_NAMES", "JOINT_NAMES", "NUM_DOF",
     "FINGERTIP_LINK_NAMES", "PALM_LINK_NAME", "KEYPOINT_LINK_NAMES", "floating_allegro_urdf",
     "wheel_allegro_urdf", "register_agent", "base_qpos", "CONTROL_MODE", "LEGACY_CONTROL_MODE", "CONTROL_MODES",
-    "INTERFACE_VERSION", "delta_scale", "joint_limits", "joint_targets_to_action",
+    "INTERFACE_VERSION", "delta_scale", "joint_limits", "joint_targets_to_action", "interface_key",
 ]
