@@ -60,6 +60,8 @@ class BenchEnvConfig:
     grasp_rows: bool = False
     """Also time `history_independent=True` (its reset time shows the scene rebuild), the
     previous (non-squeezing) closed-hand targets, and a 0.5 kg object."""
+    lean_envs: int = 4
+    """Environments of the lean batched rows (`tasks.lean`, one process)."""
     json_out: str | None = None
     """Also write the figures to this JSON file."""
 
@@ -120,6 +122,43 @@ class TaskTimer:
 
     def close(self) -> None:
         self.env.close()
+
+
+def step_rates(category: str, object_ids: list[str] | None = None, num_envs: int = 4, episodes: int = 1,
+               seed: int = 0) -> dict[str, float]:
+    """Control steps/s of the same oracle episodes (grasp, lift, carry) three ways, in this process:
+    ManiSkill's `env.step` (one env), the lean batched step (`tasks.lean`, `num_envs` scenes), and
+    the physics alone (the lean step's time inside the PhysX substeps)."""
+    import torch
+
+    from ilad_bench.tasks.lean import LeanRelocateVecEnv
+    from ilad_bench.tasks.oracle import RelocateOracle
+    from ilad_bench.tasks.vec_env import make_vec_env
+
+    def run(env: Any, n_ep: int) -> float:
+        oracle, wall = RelocateOracle(), 0.0
+        for ep in range(n_ep):
+            obs, _ = env.reset(seed=[seed + ep * env.num_envs + i for i in range(env.num_envs)])
+            for _ in range(env.max_episode_steps):
+                action = oracle.act(obs)
+                t0 = time.perf_counter()  # the step alone (the oracle's own time is left out)
+                obs = env.step(action)[0]
+                wall += time.perf_counter() - t0
+        return n_ep * env.num_envs * env.max_episode_steps / wall
+
+    gym_env = make_vec_env(category, 1, object_ids=object_ids)
+    lean = LeanRelocateVecEnv(category, num_envs, object_ids=object_ids)
+    try:
+        with torch.no_grad():
+            env_step = run(gym_env, episodes * num_envs)
+            physics0 = lean.physics_time_s
+            lean_rate = run(lean, episodes)
+            physics = episodes * num_envs * lean.max_episode_steps / (lean.physics_time_s - physics0)
+    finally:
+        gym_env.close()
+        lean.close()
+    return {"env_step_steps_per_s": env_step, "lean_steps_per_s": lean_rate, "physics_steps_per_s": physics,
+            "lean_vs_physics": physics / lean_rate, "lean_vs_env_step": lean_rate / env_step, "num_envs": num_envs}
 
 
 def time_adroit(steps: int) -> dict[str, float]:
@@ -183,6 +222,13 @@ def main(argv: list[str]) -> int:
     for name, timer in timers.items():
         rows[name] = timer.result()
         timer.close()
+    # the oracle's episodes through env.step, the lean batched step and the physics alone
+    rates = step_rates(cfg.category, [cfg.object_id], cfg.lean_envs, episodes=max(1, cfg.episodes // 2))
+    hz = rows["ours, state obs"]["control_hz"]
+    for name, key in (("ours, oracle, env.step", "env_step_steps_per_s"),
+                      (f"ours, oracle, lean step ({cfg.lean_envs} envs, 1 process)", "lean_steps_per_s"),
+                      ("ours, oracle, physics only (PhysX substeps)", "physics_steps_per_s")):
+        rows[name] = dict(steps_per_s=rates[key], sim_s_per_s=rates[key] / hz, control_hz=hz)
     from ilad_bench.commands.doctor import vulkan_status
 
     if vulkan_status()[0]:

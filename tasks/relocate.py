@@ -325,8 +325,11 @@ class ILADRelocateEnv(BaseEnv):
             options = dict(options or {}, reconfigure=True)
         if seed is not None or getattr(self, "_gen", None) is None:
             seeds = [2022] if seed is None else ([seed] if np.isscalar(seed) else list(seed))
-            s = int(np.random.SeedSequence([int(v) for v in seeds]).generate_state(1)[0])
+            s, s_obs = (int(v) for v in np.random.SeedSequence([int(v) for v in seeds]).generate_state(2))
             self._gen = torch.Generator(device=self.device).manual_seed(s)
+            # the camera cloud's resampling, noise and occlusion: its own stream, so that the
+            # observation does not depend on the process's global RNG (or on other envs in it)
+            self._obs_gen = torch.Generator(device=self.device).manual_seed(s_obs)
         out = super().reset(seed=seed, options=options)
         self._sleep_parked()
         return out
@@ -396,8 +399,7 @@ class ILADRelocateEnv(BaseEnv):
     def centre_of_mass(self, raw_pose: torch.Tensor) -> torch.Tensor:
         """(N, 3) world centre of mass of the episode's object at actor poses `raw_pose` (N, 7)
         (N = B, or any N of poses of a single-env object, e.g. a planner's candidates)."""
-        com = self._com_all[self.asset_idx].to(raw_pose.device)
-        return raw_pose[:, :3] + quat_rotate(raw_pose[:, 3:7], com.expand(len(raw_pose), 3))
+        return object_pose_from(raw_pose, self._com_all[self.asset_idx].to(raw_pose.device))[:, :3]
 
     def object_position(self) -> torch.Tensor:
         """(B, 3) world position of the object's centre of mass."""
@@ -405,8 +407,7 @@ class ILADRelocateEnv(BaseEnv):
 
     def object_pose(self) -> torch.Tensor:
         """(B, 7) [centre of mass, quaternion wxyz] of the object."""
-        raw = self.obj.pose.raw_pose
-        return torch.cat([self.centre_of_mass(raw), raw[:, 3:7]], dim=1)
+        return object_pose_from(self.obj.pose.raw_pose, self._com_all[self.asset_idx])
 
     def hand_keypoints(self) -> torch.Tensor:
         """(B, K, 3) world positions of the hand keypoints (`floating_allegro.KEYPOINT_LINK_NAMES`)."""
@@ -425,33 +426,16 @@ class ILADRelocateEnv(BaseEnv):
             self.scene.px.gpu_query_contact_pair_impulses(self._contact_query)
             imp = self._contact_query.cuda_impulses.torch().reshape(len(self._hand_collision_links), self.num_envs, 3)
             return torch.linalg.norm(imp, dim=-1).amax(0) > 1e-7
-        obj_entity = self.obj._bodies[0].entity
-        for c in self.scene.px.get_contacts():
-            e0, e1 = c.bodies[0].entity, c.bodies[1].entity
-            if (e0 is obj_entity and e1 in self._hand_entities) or (e1 is obj_entity and e0 in self._hand_entities):
-                if any(np.linalg.norm(pt.impulse) > 1e-7 for pt in c.points):
-                    return torch.ones(1, dtype=torch.bool, device=self.device)
-        return torch.zeros(1, dtype=torch.bool, device=self.device)
+        touching = cpu_hand_touches(self.scene.px, self.obj._bodies[0].entity, self._hand_entities)
+        return torch.full((1,), touching, dtype=torch.bool, device=self.device)
 
     def evaluate(self) -> dict[str, torch.Tensor]:
         """success, fail, lifted (the authors' condition), the object-goal distance, hand-object contact, and the poses the
-        observation and reward reuse this step (`object_pose`, `palm_pose`, `qpos`, `qvel`)."""
-        obj_pose = self.object_pose()
-        obj_pos = obj_pose[:, :3]
-        dist = torch.linalg.norm(obj_pos - self.goal_pos, dim=1)
+        observation and reward reuse this step (`object_pose`, `palm_pose`, `qpos`, `qvel`); see `evaluate_poses`."""
         robot = self.agent.robot
-        qpos, qvel = robot.get_qpos(), robot.get_qvel()
-        lin, ang = self.obj.get_linear_velocity(), self.obj.get_angular_velocity()
-        finite = torch.isfinite(torch.cat([qpos, qvel, obj_pose, lin, ang], dim=1)).all(1)
-        exploding = (torch.linalg.norm(lin, dim=1) > MAX_LINEAR_SPEED) | (torch.linalg.norm(ang, dim=1) > MAX_ANGULAR_SPEED)
-        exploding |= qvel.abs().amax(1) > MAX_JOINT_SPEED
-        fail = ~finite | exploding
-        success = (dist < SUCCESS_DISTANCE) & ~fail
-        touching = self.hand_object_contact()
-        lifted = touching & (obj_pos[:, 2] - self.rest_com_height > LIFT_THRESHOLD) & ~fail
-        return dict(success=success, fail=fail, lifted=lifted, obj_to_goal_dist=torch.nan_to_num(dist, nan=1e3),
-                    touching=touching, object_pose=obj_pose, palm_pose=self.agent.palm_pose,
-                    qpos=qpos, qvel=qvel)
+        return evaluate_poses(self.object_pose(), self.goal_pos, self.rest_com_height, robot.get_qpos(), robot.get_qvel(),
+                              self.obj.get_linear_velocity(), self.obj.get_angular_velocity(), self.hand_object_contact(),
+                              self.agent.palm_pose)
 
     def step(self, action: Any):
         """ManiSkill's step, except that only `fail` terminates (success is judged at the end)."""
@@ -465,10 +449,7 @@ class ILADRelocateEnv(BaseEnv):
         """(B, STATE_DIM) float32 "state" observation, layout `STATE_LAYOUT` (reuses the poses
         of `info` from `evaluate()` when given)."""
         info = info if info is not None and "object_pose" in info else self.evaluate()
-        palm, obj = info["palm_pose"], info["object_pose"]
-        parts = [info["qpos"], info["qvel"], palm, obj, self.goal_pos,
-                 obj[:, :3] - palm[:, :3], self.goal_pos - palm[:, :3], self.goal_pos - obj[:, :3]]
-        return torch.nan_to_num(torch.cat(parts, dim=1).float(), nan=0.0, posinf=0.0, neginf=0.0).clamp(-1e3, 1e3)
+        return state_from_info(info, self.goal_pos)
 
     def get_obs(self, info: dict | None = None, unflattened: bool = False):
         """{"state": (B, D), "object_pointcloud": (B, N, 3)} (nothing in obs mode "none")."""
@@ -480,7 +461,8 @@ class ILADRelocateEnv(BaseEnv):
             native = super().get_obs(info, unflattened=True)
             pc = native["pointcloud"]
             seg_id = self.obj.per_scene_id.to(self.device)
-            points, _ = object_points_from_camera(pc["xyzw"], pc["segmentation"], seg_id, self.camera_cloud)
+            points, _ = object_points_from_camera(pc["xyzw"], pc["segmentation"], seg_id, self.camera_cloud,
+                                                  generator=self._obs_gen)
         else:
             points = self.object_pointcloud()
         points = torch.nan_to_num(points.float(), nan=0.0, posinf=0.0, neginf=0.0).clamp(-1e3, 1e3)
@@ -492,19 +474,7 @@ class ILADRelocateEnv(BaseEnv):
     # ------------------------------------------------------------------------------------------
     # reward (authors' relocate reward, see ilad-facts.md; DexMV/DexPoint share its structure)
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
-        palm = info["palm_pose"][:, :3]
-        obj = info["object_pose"][:, :3]
-        goal = self.goal_pos
-        reward = -0.1 * torch.linalg.norm(palm - obj, dim=1)
-        touching = info["touching"].float()
-        # lift = max(min(obj_z, goal_z) - h/2, 0), h/2 = the object's resting centre-of-mass height
-        lift = torch.clamp(torch.minimum(obj[:, 2], goal[:, 2]) - self.rest_com_height, min=0.0)
-        reward = reward + touching * (0.1 + 50.0 * lift)
-        lifted = info["lifted"].float()  # touching and lift > LIFT_THRESHOLD
-        d = torch.linalg.norm(obj - goal, dim=1)
-        reward = reward + lifted * (2.0 - 0.5 * torch.linalg.norm(palm - goal, dim=1) - 1.5 * d)
-        reward = reward + lifted * (d < SUCCESS_DISTANCE).float() / (d + 0.01)
-        return torch.nan_to_num(reward, nan=0.0) * (~info["fail"]).float()
+        return dense_reward(info, self.goal_pos, self.rest_com_height)
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         return self.compute_dense_reward(obs, action, info) / MAX_DENSE_REWARD
@@ -563,6 +533,67 @@ class ILADRelocateEnv(BaseEnv):
                     now[key] = now[key].clone()
                     now[key][env_idx] = v
             c.set_state(now)
+
+
+# ----------------------------------------------------------------------------------------------
+# The task's quantities as pure functions of poses, batched over environments: the env's own
+# evaluate / observation / reward and the lean batched step (`tasks.lean`) both compute them here.
+def object_pose_from(raw_pose: torch.Tensor, com: torch.Tensor) -> torch.Tensor:
+    """(N, 7) [centre of mass, quaternion wxyz] of objects at actor poses `raw_pose` (N, 7) whose
+    centre of mass lies at `com` (N, 3 or 1, 3) in the object frame."""
+    return torch.cat([raw_pose[:, :3] + quat_rotate(raw_pose[:, 3:7], com.expand(len(raw_pose), 3)), raw_pose[:, 3:7]], dim=1)
+
+
+def cpu_hand_touches(px: Any, obj_entity: Any, hand_entities: set) -> bool:
+    """physx_cpu: whether some hand link pushes on the object (nonzero contact impulse) in the scene `px`."""
+    for c in px.get_contacts():
+        e0, e1 = c.bodies[0].entity, c.bodies[1].entity
+        if (e0 is obj_entity and e1 in hand_entities) or (e1 is obj_entity and e0 in hand_entities):
+            if any(np.linalg.norm(pt.impulse) > 1e-7 for pt in c.points):
+                return True
+    return False
+
+
+def evaluate_poses(obj_pose: torch.Tensor, goal_pos: torch.Tensor, rest_com_height: torch.Tensor, qpos: torch.Tensor,
+                   qvel: torch.Tensor, lin_vel: torch.Tensor, ang_vel: torch.Tensor, touching: torch.Tensor,
+                   palm_pose: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The task's evaluation from (B, ...) poses: success, fail (non-finite or exploding state),
+    lifted (touching and the centre of mass `LIFT_THRESHOLD` above rest), the object-goal distance,
+    and the inputs the observation and reward reuse."""
+    obj_pos = obj_pose[:, :3]
+    dist = torch.linalg.norm(obj_pos - goal_pos, dim=1)
+    finite = torch.isfinite(torch.cat([qpos, qvel, obj_pose, lin_vel, ang_vel], dim=1)).all(1)
+    exploding = (torch.linalg.norm(lin_vel, dim=1) > MAX_LINEAR_SPEED) | (torch.linalg.norm(ang_vel, dim=1) > MAX_ANGULAR_SPEED)
+    exploding |= qvel.abs().amax(1) > MAX_JOINT_SPEED
+    fail = ~finite | exploding
+    success = (dist < SUCCESS_DISTANCE) & ~fail
+    lifted = touching & (obj_pos[:, 2] - rest_com_height > LIFT_THRESHOLD) & ~fail
+    return dict(success=success, fail=fail, lifted=lifted, obj_to_goal_dist=torch.nan_to_num(dist, nan=1e3),
+                touching=touching, object_pose=obj_pose, palm_pose=palm_pose, qpos=qpos, qvel=qvel)
+
+
+def state_from_info(info: dict[str, torch.Tensor], goal_pos: torch.Tensor) -> torch.Tensor:
+    """(B, STATE_DIM) "state" observation (layout `STATE_LAYOUT`) from `evaluate_poses`' output."""
+    palm, obj = info["palm_pose"], info["object_pose"]
+    parts = [info["qpos"], info["qvel"], palm, obj, goal_pos,
+             obj[:, :3] - palm[:, :3], goal_pos - palm[:, :3], goal_pos - obj[:, :3]]
+    return torch.nan_to_num(torch.cat(parts, dim=1).float(), nan=0.0, posinf=0.0, neginf=0.0).clamp(-1e3, 1e3)
+
+
+def dense_reward(info: dict[str, torch.Tensor], goal_pos: torch.Tensor, rest_com_height: torch.Tensor) -> torch.Tensor:
+    """(B,) the authors' relocate reward (ilad-facts.md; DexMV/DexPoint share its structure)."""
+    palm = info["palm_pose"][:, :3]
+    obj = info["object_pose"][:, :3]
+    reward = -0.1 * torch.linalg.norm(palm - obj, dim=1)
+    touching = info["touching"].float()
+    # lift = max(min(obj_z, goal_z) - h/2, 0), h/2 = the object's resting centre-of-mass height
+    lift = torch.clamp(torch.minimum(obj[:, 2], goal_pos[:, 2]) - rest_com_height, min=0.0)
+    reward = reward + touching * (0.1 + 50.0 * lift)
+    lifted = info["lifted"].float()  # touching and lift > LIFT_THRESHOLD
+    d = torch.linalg.norm(obj - goal_pos, dim=1)
+    reward = reward + lifted * (2.0 - 0.5 * torch.linalg.norm(palm - goal_pos, dim=1) - 1.5 * d)
+    reward = reward + lifted * (d < SUCCESS_DISTANCE).float() / (d + 0.01)
+    return torch.nan_to_num(reward, nan=0.0) * (~info["fail"]).float()
 
 
 def register_envs() -> None:

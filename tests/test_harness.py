@@ -66,6 +66,9 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
     # an override of another method's section leaves this job's configuration alone: still skipped
     assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4", "method.ilad.iterations=7")) == 0
     assert "skipped" in capsys.readouterr().err
+    # how rollouts run (lean or gym, cores per job) does not change a result: still skipped
+    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4", "task.rollout=gym", "harness.cores_per_job=2")) == 0
+    assert "skipped" in capsys.readouterr().err
     # a folder written before the hash rules changed (every method's section stored, no
     # demos.execute, another hash) is still recognized as the same configuration
     import json

@@ -16,7 +16,6 @@ replay from its initial state produces. Rollout simulators (`ilad_bench.demos.ce
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from typing import Any
 
@@ -88,33 +87,6 @@ class StepActionRolloutSim:
         return torch.stack(kps).cpu().float(), torch.stack(objs).cpu().float()
 
 
-@dataclasses.dataclass
-class _Group:
-    """One PD joint controller of the task's control mode, as `CPURolloutSim` drives it."""
-
-    uid: str | None
-    """Its name in the combined controller (None: the mode is a single controller)."""
-    dof: np.ndarray
-    """Indices of its joints in qpos."""
-    actions: slice
-    """Its part of the action vector."""
-    low: torch.Tensor
-    high: torch.Tensor
-    """Its action space before normalization (what `clip_and_scale_action` maps -1..1 to)."""
-    kind: str
-    """"delta" (qpos + action), "lead" (absolute, held within `lead` of qpos) or "absolute"."""
-    lead: float | None
-    alpha: float
-    """The command filter's alpha (lead controllers; 0: none)."""
-    joints: list
-    """Its PhysX joints."""
-
-    @property
-    def filtered(self) -> bool:
-        """Whether its command passes the first-order filter (state: the last command)."""
-        return self.kind == "lead" and self.alpha > 0
-
-
 class CPURolloutSim:
     """Candidates one after another in a planning copy of the task (physx_cpu), stepped lean.
 
@@ -128,42 +100,21 @@ class CPURolloutSim:
         (setting their state wakes them, and PhysX would then simulate 40 objects resting on the
         floor for its 0.4 s wake counter, i.e. for the whole 25-substep candidate: 2.3x the
         PhysX time).
-      * per control step, the `pd_joint_delta_pos` targets (qpos at the start of the step plus
-        the clipped and scaled action, as `PDJointPosController.set_action`) are written
-        straight to the PhysX joint drives and the physics substeps are called directly; the
-        scaled actions of all candidates are computed in one batched op.
+      * per control step, the control mode's drive targets (`tasks.lean.drive_targets`: the law
+        of the task's controllers) are written straight to the PhysX joint drives and the
+        physics substeps are called directly; the scaled actions of all candidates are computed
+        in one batched op.
       * keypoints and the object position are read once per candidate, at its end.
     Drive targets need no restore: every control step writes all of them before stepping.
     """
 
     def __init__(self, env) -> None:
-        from mani_skill.agents.controllers.base_controller import CombinedController
-        from mani_skill.agents.controllers.pd_joint_pos import PDJointPosController
-        from mani_skill.envs.sapien_env import BaseEnv
+        from ilad_bench.tasks.lean import controller_groups
 
         u = env.unwrapped
         if u.gpu_sim_enabled:
             raise IladBenchError("CPURolloutSim needs a physx_cpu planning env; use GPURolloutSim for physx_cuda")
-        ctrl = u.agent.controller
-        parts = list(ctrl.controllers.items()) if isinstance(ctrl, CombinedController) else [(None, ctrl)]
-        self._groups: list[_Group] = []
-        start = 0
-        for uid, c in parts:
-            cfg = getattr(c, "config", None)
-            if not isinstance(c, PDJointPosController) or cfg.use_target or cfg.interpolate or not cfg.normalize_action:
-                raise IladBenchError(f"CPURolloutSim drives normalized PD joint controllers without targets or interpolation; got {c!r}")
-            n = len(c.joints)
-            lead = getattr(cfg, "max_lead", None)
-            self._groups.append(_Group(
-                uid=uid, dof=np.asarray(c.active_joint_indices.cpu().numpy()), actions=slice(start, start + n),
-                low=c.action_space_low.cpu(), high=c.action_space_high.cpu(),
-                kind="delta" if cfg.use_delta else ("lead" if lead is not None else "absolute"),
-                lead=lead, alpha=float(getattr(cfg, "smoothing", 0.0)), joints=[j._objs[0] for j in c.joints]))
-            start += n
-        hooks = ("_before_control_step", "_after_control_step", "_before_simulation_step", "_after_simulation_step")
-        overridden = [h for h in hooks if getattr(type(u), h) is not getattr(BaseEnv, h)]
-        if overridden:
-            raise IladBenchError(f"the task overrides {overridden}; CPURolloutSim would skip them: step it with env._step_action instead")
+        self._groups, self._joints = controller_groups(u)
         self.env = u
         self.seconds = 0.0
         self._px = u.scene.px
@@ -174,7 +125,8 @@ class CPURolloutSim:
     def rollout(self, state: dict, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """See `ilad_bench.demos.cem.RolloutSim`."""
         import sapien
-        from mani_skill.utils.gym_utils import clip_and_scale_action
+
+        from ilad_bench.tasks.lean import drive_targets
 
         t0 = time.perf_counter()
         u = self.env
@@ -188,8 +140,7 @@ class CPURolloutSim:
         obj_pose, obj_v, obj_w = sapien.Pose(o[0:3], o[3:7]), o[7:10], o[10:13]
         entity, body = u.obj._objs[0], u.obj._bodies[0]
         acts = torch.as_tensor(actions, dtype=torch.float32)
-        # each group's scaled actions for every candidate in one op (as the controllers' set_action)
-        scaled = [clip_and_scale_action(acts[..., g.actions], g.low, g.high).numpy() for g in self._groups]
+        scaled = [g.scale(acts) for g in self._groups]  # every candidate's targets in one op per group
         commands0 = {}
         for g in self._groups:
             if g.filtered:  # the filter's last command, from the saved controller state
@@ -210,18 +161,11 @@ class CPURolloutSim:
             commands = {k: v.copy() for k, v in commands0.items()}
             for step in range(acts.shape[1]):
                 q = art.get_qpos()
-                for g, a_all in zip(self._groups, scaled):
-                    a = a_all[n, step]
-                    if g.kind == "delta":
-                        target = q[g.dof] + a
-                    elif g.kind == "lead":
-                        if g.filtered:
-                            a = np.float32(g.alpha) * commands[g.uid] + np.float32(1 - g.alpha) * a
-                            commands[g.uid] = a
-                        target = np.clip(a, q[g.dof] - np.float32(g.lead), q[g.dof] + np.float32(g.lead))
-                    else:
-                        target = a
-                    for joint, value in zip(g.joints, target.tolist()):
+                for g, joints, a_all in zip(self._groups, self._joints, scaled):
+                    target, cmd = drive_targets(g, a_all[n, step], q, commands.get(g.uid))
+                    if cmd is not None:
+                        commands[g.uid] = cmd
+                    for joint, value in zip(joints, target.tolist()):
                         joint.set_drive_target(value)
                 for _ in range(self._substeps):
                     px.step()

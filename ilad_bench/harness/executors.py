@@ -3,6 +3,7 @@ function (`ilad_bench.harness.job.run_job`) writing to the same run folders."""
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
 import os
 import sys
@@ -58,6 +59,8 @@ def run_local(jobs: list[Job], workers: int | None = None, progress: SweepProgre
     job); with one worker, in this process."""
     progress = progress or SweepProgress(len(jobs))
     workers = min(workers or default_workers(), max(1, len(jobs)))
+    cores = max(1, default_workers() // workers)  # each job's share of the machine
+    jobs = [dataclasses.replace(job, cores=cores) for job in jobs]
     if workers == 1:
         for job in jobs:
             progress.add(run_job(job))

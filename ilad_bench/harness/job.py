@@ -134,6 +134,9 @@ class Job:
     """Root of the run folders."""
     command: str = ""
     """The command line that made the job (for command.txt)."""
+    cores: int = 1
+    """CPU cores the executor gives this job (the task's rollout workers when
+    `harness.cores_per_job` is 0)."""
 
     def resolve(self) -> tuple[MethodSpec, Any, str, Path]:
         """(spec, method config, variant label, run folder)."""
@@ -212,12 +215,25 @@ def _object_ids(prof: dict[str, Any], category: str) -> tuple[list[str] | None, 
     return ids["train"], ids["test"], hashes
 
 
+def _takes_keyword(fn: Callable[..., Any], name: str) -> bool:
+    """Whether `fn` accepts the keyword argument `name` (by name or through **kwargs)."""
+    import inspect
+
+    params = inspect.signature(fn).parameters.values()
+    return any(p.kind is p.VAR_KEYWORD or (p.name == name and p.kind is not p.POSITIONAL_ONLY) for p in params)
+
+
 def _make_factory(prof: dict[str, Any], cfg: Any, category: str, object_ids: list[str] | None,
-                  env_kwargs: dict[str, Any] | None = None) -> Any:
+                  env_kwargs: dict[str, Any] | None = None, workers: int = 1) -> Any:
     task = prof["task"]
     factory = _import_factory(task["factory"])
     obs_mode = getattr(cfg, "obs_mode", None) or task["obs_mode"]
     kwargs: dict[str, Any] = {"obs_mode": obs_mode, "backend": task["backend"]}
+    # how CPU rollouts run (not hashed: the same numbers either way), for factories that take it
+    if task.get("rollout") is not None and _takes_keyword(factory, "rollout"):
+        kwargs["rollout"] = task["rollout"]
+    if _takes_keyword(factory, "workers"):
+        kwargs["workers"] = int(workers)
     if object_ids is not None:
         kwargs["object_ids"] = object_ids
     if env_kwargs:
@@ -225,13 +241,15 @@ def _make_factory(prof: dict[str, Any], cfg: Any, category: str, object_ids: lis
     return factory(category, **kwargs)
 
 
-def make_tasks(prof: dict[str, Any], cfg: Any, category: str, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The job's task factories on its train and test objects (building missing assets):
+def make_tasks(prof: dict[str, Any], cfg: Any, category: str, env_kwargs: dict[str, Any] | None = None,
+               workers: int = 1) -> dict[str, Any]:
+    """The job's task factories on its train and test objects (building missing assets), their
+    CPU rollouts split over `workers` processes:
     {"train": factory, "test": factory, "train_ids", "test_ids", "asset_hashes"}."""
     train_ids, test_ids, hashes = _object_ids(prof, category)
     return {
-        "train": _make_factory(prof, cfg, category, train_ids, env_kwargs),
-        "test": _make_factory(prof, cfg, category, test_ids, env_kwargs),
+        "train": _make_factory(prof, cfg, category, train_ids, env_kwargs, workers),
+        "test": _make_factory(prof, cfg, category, test_ids, env_kwargs, workers),
         "train_ids": train_ids,
         "test_ids": test_ids,
         "asset_hashes": hashes,
@@ -346,7 +364,8 @@ def _fmt_s(s: float) -> str:
 
 
 #: Settings that change how a job runs but not its result; left out of the config hash.
-NOT_HASHED = {"harness": ("progress_every_s", "torch_threads", "keep_checkpoints"), "demos": ("workers",)}
+NOT_HASHED = {"harness": ("progress_every_s", "torch_threads", "keep_checkpoints", "cores_per_job"), "demos": ("workers",),
+              "task": ("rollout",)}
 
 
 #: Settings added after results existed, with the value every earlier run had: left out of the
@@ -445,7 +464,10 @@ def _run_job(job: Job) -> dict[str, Any]:
     torch.manual_seed(job.seed)
     rng = np.random.default_rng(job.seed)
 
-    tasks = make_tasks(prof, cfg, job.category)
+    cores = int(h.get("cores_per_job") or 0) or int(job.cores)  # 0: what the executor gives the job
+    if cores < 1:
+        raise IladBenchError(f"harness.cores_per_job={h.get('cores_per_job')}: give 0 (the executor's share) or a positive count")
+    tasks = make_tasks(prof, cfg, job.category, workers=max(1, cores))
     train_task, test_task, test_ids = tasks["train"], tasks["test"], tasks["test_ids"]
     demos_file = demo_path(prof, job.category, tasks["train_ids"]) if spec.needs_demos(cfg) else None
     atomic_write_json(

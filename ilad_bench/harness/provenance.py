@@ -16,7 +16,7 @@ from ilad_bench.api import MethodSpec
 from ilad_bench.io import hash_json, sha256_file
 from ilad_bench.paths import REPO_ROOT
 
-DEPENDENCIES = ("ilad-bench", "torch", "mani-skill", "sapien", "numpy", "gymnasium", "coacd", "trimesh", "scipy", "rliable")
+DEPENDENCIES = ("ilad-bench", "torch", "mani-skill", "sapien", "numpy", "gymnasium", "coacd", "trimesh", "manifold3d", "scipy", "rliable")
 
 
 def _version(dist: str) -> str | None:

@@ -10,6 +10,7 @@ pre-training) is reported separately. DAPG+PC and ILAD train on SCRIPTED stand-i
 from __future__ import annotations
 
 import dataclasses
+import os
 import platform
 import tempfile
 import time
@@ -41,11 +42,19 @@ class BenchMethodsConfig:
     """Seed of the runs."""
     set: tuple[str, ...] = ()
     """Profile overrides, `section.key=value` (e.g. method.ilad.num_envs=2)."""
+    rollout: Literal["lean", "gym"] = "lean"
+    """CPU rollouts: lean batched steps in-process (`tasks.lean`), or ManiSkill's env.step with one
+    worker process per env (the suite before issue 12)."""
+    workers: int = 1
+    """Processes the lean rollouts are split over (the cores the job is given)."""
+    rates: bool = True
+    """Also time env.step, the lean step and the physics alone on the same episodes (`bench env`'s
+    `step_rates`), for the steps/s-per-core comparison."""
     json_out: Path | None = None
     """Also write the figures to this JSON file."""
 
 
-def _task(prof: dict[str, Any], category: str) -> Any:
+def _task(prof: dict[str, Any], category: str, rollout: str = "lean", workers: int = 1) -> Any:
     try:
         from ilad_bench.tasks import RelocateTaskFactory
     except ImportError as e:
@@ -55,7 +64,8 @@ def _task(prof: dict[str, Any], category: str) -> Any:
     n = int(prof["task"]["train_objects"])
     ids = list(assets.object_ids(category, "train"))
     ids = ids[:n] if n > 0 else ids
-    return RelocateTaskFactory(category, obs_mode=prof["task"]["obs_mode"], backend=prof["task"]["backend"], object_ids=ids)
+    return RelocateTaskFactory(category, obs_mode=prof["task"]["obs_mode"], backend=prof["task"]["backend"], object_ids=ids,
+                               rollout=rollout, workers=workers)
 
 
 def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
@@ -70,7 +80,7 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
 
     prof = load_profile(cfg.profile, cfg.set)
     torch.set_num_threads(int(prof["harness"]["torch_threads"]))
-    task = _task(prof, cfg.category)
+    task = _task(prof, cfg.category, cfg.rollout, cfg.workers)
     demo_cache: list[Any] = []
 
     def demos() -> Any:
@@ -88,6 +98,8 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
         "profile": cfg.profile,
         "category": cfg.category,
         "machine": f"{platform.node()} {platform.processor() or platform.machine()}, torch threads {torch.get_num_threads()}",
+        "rollout": cfg.rollout,
+        "workers": cfg.workers,
         "methods": {},
     }
     for name in cfg.methods:
@@ -111,7 +123,11 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
         per_it_s = [p for p in per_it if p is not None] or [sim[0] + learn[0]]
         mean_it = sum(per_it_s) / len(per_it_s)
         steps = rows[-1]["env_steps"]
+        # processes that step the simulation: the lean workers, or one per env for the gym rollouts
+        cores = min(cfg.workers if cfg.rollout == "lean" else mcfg.num_envs, os.cpu_count() or 1)
         out["methods"][name] = {
+            "control_steps_per_s_per_core": steps / mean_it / cores,
+            "cores": cores,
             "iterations_per_minute": 60.0 / mean_it,
             "seconds_per_iteration": mean_it,
             "simulation_s": sum(sim) / len(sim),
@@ -124,6 +140,10 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
             "trajectories_per_iter": mcfg.trajectories_per_iter,
             "num_envs": mcfg.num_envs,
         }
+    if cfg.rates:
+        from ilad_bench.tasks.bench import step_rates
+
+        out["step_rates"] = step_rates(cfg.category, task.object_ids, num_envs=4)
     return out
 
 
@@ -131,15 +151,22 @@ def main(argv: list[str]) -> int:
     """Print iterations/minute and the simulation/learning split per method."""
     cfg = tyro.cli(BenchMethodsConfig, args=argv, prog="ilad-bench bench methods")
     res = measure(cfg)
-    print(f"profile {res['profile']}, category {res['category']}; {res['machine']}")
+    print(f"profile {res['profile']}, category {res['category']}, rollouts {res['rollout']} ({res['workers']} worker(s)); {res['machine']}")
     print("sim = inside env.reset/step; policy = action sampling during rollouts; learn = everything after the rollouts")
-    print(f"{'method':<9} {'it/min':>7} {'s/it':>7} {'sim s':>7} {'policy s':>8} {'learn s':>8} {'sim %':>6} {'steps/s':>8} {'setup s':>8}  (traj/it, envs)")
+    print("steps/s/core = control steps of whole iterations (rollouts + learning) per second per simulating process")
+    print(f"{'method':<9} {'it/min':>7} {'s/it':>7} {'sim s':>7} {'policy s':>8} {'learn s':>8} {'sim %':>6} {'steps/s':>8} "
+          f"{'steps/s/core':>12} {'setup s':>8}  (traj/it, envs, cores)")
     for name, m in res["methods"].items():
         print(
             f"{name:<9} {m['iterations_per_minute']:>7.2f} {m['seconds_per_iteration']:>7.2f} {m['simulation_s']:>7.2f} {m['rollout_policy_s']:>8.2f} "
-            f"{m['learning_s']:>8.2f} {100 * m['simulation_share']:>5.0f}% {m['env_steps_per_s_in_rollouts']:>8.0f} {m['setup_s']:>8.1f}"
-            f"  ({m['trajectories_per_iter']}, {m['num_envs']})"
+            f"{m['learning_s']:>8.2f} {100 * m['simulation_share']:>5.0f}% {m['env_steps_per_s_in_rollouts']:>8.0f} "
+            f"{m['control_steps_per_s_per_core']:>12.0f} {m['setup_s']:>8.1f}  ({m['trajectories_per_iter']}, {m['num_envs']}, {m['cores']})"
         )
+    if "step_rates" in res:
+        r = res["step_rates"]
+        print(f"same machine, same run, oracle episodes in one process: env.step {r['env_step_steps_per_s']:.0f} steps/s, "
+              f"lean step ({r['num_envs']} envs) {r['lean_steps_per_s']:.0f}, physics only {r['physics_steps_per_s']:.0f} "
+              f"(lean = {r['lean_vs_env_step']:.2f}x env.step; physics ceiling {r['lean_vs_physics']:.2f}x lean)")
     if cfg.json_out is not None:
         from ilad_bench.io import atomic_write_json
 
