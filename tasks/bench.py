@@ -60,6 +60,8 @@ class BenchEnvConfig:
     grasp_rows: bool = False
     """Also time `history_independent=True` (its reset time shows the scene rebuild), the
     previous (non-squeezing) closed-hand targets, and a 0.5 kg object."""
+    sweep_episodes: int = 20
+    """Oracle episodes per physics variant of `--sweep` (its success_at_end on train objects)."""
     lean_envs: int = 4
     """Environments of the lean batched rows (`tasks.lean`, one process)."""
     json_out: str | None = None
@@ -222,6 +224,14 @@ def main(argv: list[str]) -> int:
     for name, timer in timers.items():
         rows[name] = timer.result()
         timer.close()
+    if cfg.sweep:  # what each physics variant does to the task's ceiling (the scripted oracle)
+        from ilad_bench.tasks.agents.floating_allegro import CONTROL_MODE
+        from ilad_bench.tasks.bench_control import object_subset, oracle_episodes
+
+        ids = object_subset(cfg.category, "train", 10)
+        for name, phys in SWEEP.items():
+            res = oracle_episodes(cfg.category, CONTROL_MODE, (0.0,), episodes=cfg.sweep_episodes, object_ids=ids, physics=phys)
+            rows[f"physics: {name}"]["oracle"] = res[0.0]["success_at_end"]
     # the oracle's episodes through env.step, the lean batched step and the physics alone
     rates = step_rates(cfg.category, [cfg.object_id], cfg.lean_envs, episodes=max(1, cfg.episodes // 2))
     hz = rows["ours, state obs"]["control_hz"]
@@ -242,14 +252,16 @@ def main(argv: list[str]) -> int:
         rows["MuJoCo AdroitHandRelocate-v1"] = best_of(adroit)
     ref = rows.get("MuJoCo AdroitHandRelocate-v1")
     print(f"machine: {_load()} (after)")
-    print("steps/s: best episode (median in brackets); sim s/s from the best; lifted: episodes ending with the object up")
-    print(f"{'row':<56}{'Hz':>5}{'steps/s':>16}{'sim s/s':>9}{'vs Adroit':>10}{'lifted':>8}{'reset ms':>10}")
+    print("steps/s: best episode (median in brackets); sim s/s from the best; lifted: scripted grasp-and-carry episodes "
+          "ending with the object up; oracle: the scripted oracle's success_at_end (--sweep)")
+    print(f"{'row':<56}{'Hz':>5}{'steps/s':>16}{'sim s/s':>9}{'vs Adroit':>10}{'lifted':>8}{'oracle':>8}{'reset ms':>10}")
     for name, r in rows.items():
         ratio = f"{r['sim_s_per_s'] / ref['sim_s_per_s']:.2f}x" if ref else "-"
         lifted = f"{r['lifted']:.2f}" if "lifted" in r else "-"
+        oracle = f"{r['oracle']:.2f}" if "oracle" in r else "-"
         med = f"({r['median_steps_per_s']:.0f})" if "median_steps_per_s" in r else ""
         reset = f"{r['reset_ms']:.1f}" if "reset_ms" in r else "-"
-        print(f"{name:<56}{r['control_hz']:>5.0f}{r['steps_per_s']:>8.0f}{med:>8}{r['sim_s_per_s']:>9.1f}{ratio:>10}{lifted:>8}{reset:>10}")
+        print(f"{name:<56}{r['control_hz']:>5.0f}{r['steps_per_s']:>8.0f}{med:>8}{r['sim_s_per_s']:>9.1f}{ratio:>10}{lifted:>8}{oracle:>8}{reset:>10}")
     if cfg.json_out:
         from ilad_bench import io
 

@@ -93,17 +93,19 @@ def object_subset(category: str, split: str, limit: int) -> list[str] | None:
 
 def oracle_episodes(category: str, control_mode: str, noise: tuple[float, ...] = (0.0,), *, episodes: int = 20,
                     split: str = "train", seed: int = 0, object_ids: list[str] | None = None,
-                    oracle_cfg: OracleConfig | None = None, history_independent: bool = False) -> dict[float, dict[str, Any]]:
+                    oracle_cfg: OracleConfig | None = None, history_independent: bool = False,
+                    physics: dict | None = None) -> dict[float, dict[str, Any]]:
     """Run the oracle (`oracle_cfg`, None: the defaults) for `episodes` episodes per noise std on
-    one env (state obs, no renderer) of `control_mode`, the stds in order; {std: evaluate() result}."""
+    one env (state obs, lean steps: the numbers of env.step) of `control_mode` and `physics`
+    (PhysicsSettings overrides), the stds in order; {std: evaluate() result}."""
     from ilad_bench.harness.evaluate import evaluate
-    from ilad_bench.tasks.vec_env import make_vec_env
+    from ilad_bench.tasks.lean import LeanRelocateVecEnv
 
     if episodes < 1:
         raise IladBenchError(f"episodes={episodes}: give at least 1")
     oracle = RelocateOracle(oracle_cfg, control_mode=control_mode)
-    env = make_vec_env(category, 1, split=split, object_ids=object_ids, obs_mode="state", control_mode=control_mode,
-                       history_independent=history_independent)
+    env = LeanRelocateVecEnv(category, 1, split=split, object_ids=object_ids, obs_mode="state", control_mode=control_mode,
+                             history_independent=history_independent, physics=physics or {})
     try:
         out = {}
         for std in noise:

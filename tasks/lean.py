@@ -254,6 +254,7 @@ class LeanRelocateVecEnv:
                             for a, b in zip(bounds[:-1], bounds[1:])]
             meta = [s.recv() for s in self._shards]
             self.max_episode_steps, self.single_action_dim = meta[0]
+        self._consts: tuple[torch.Tensor, ...] | None = None
         self._t = np.zeros(self.num_envs, dtype=np.int64)
         self._done = np.zeros(self.num_envs, dtype=bool)
 
@@ -296,6 +297,7 @@ class LeanRelocateVecEnv:
             self.env_time_s += time.perf_counter() - t0
             return _stack([o[0] for o in out]), _stack([o[1] for o in out])
         obs, infos = [], []
+        self._consts = None
         for s, sd in zip(self._scenes, seeds):
             s.sync()  # e.g. a history_independent reset asks whether the scene was stepped
             o, i = s.env.reset(seed=sd, options=options)
@@ -342,15 +344,15 @@ class LeanRelocateVecEnv:
         raw, qpos, qvel, lin, ang, palm = (torch.from_numpy(np.stack([r[j] for r in reads]).astype(np.float32)) for j in range(6))
         touching = torch.tensor([r[6] for r in reads], dtype=torch.bool)
         us = [s.u for s in scenes]
-        goal = torch.cat([u.goal_pos for u in us])
-        rest = torch.cat([u.rest_com_height for u in us])
-        com = torch.cat([u._com_all[u.asset_idx] for u in us])
+        if self._consts is None:
+            self._consts = self._episode_constants()
+        goal, rest, com, surface = self._consts
         info = evaluate_poses(object_pose_from(raw, com), goal, rest, qpos, qvel, lin, ang, touching, palm)
         self._t += 1
         info["elapsed_steps"] = torch.as_tensor(self._t.astype(np.int32))
         state = state_from_info(info, goal)
         if self.obs_mode == "state":
-            points = transform_points(torch.stack([u._points_all[u.asset_idx[0]] for u in us]), raw)
+            points = transform_points(surface, raw)
             points = torch.nan_to_num(points.float(), nan=0.0, posinf=0.0, neginf=0.0).clamp(-1e3, 1e3)
         else:  # the camera's cloud: each env renders its own scene
             for s in scenes:
@@ -363,6 +365,13 @@ class LeanRelocateVecEnv:
         truncated = torch.as_tensor(self._t >= self.max_episode_steps)
         return dict(state=state, object_pointcloud=points), reward.float(), terminated, truncated, info
 
+    def _episode_constants(self) -> tuple[torch.Tensor, ...]:
+        """(goal (B, 3), resting centre-of-mass height (B,), centre of mass in the object frame
+        (B, 3), surface samples (B, N, 3)) of the current episodes (re-read after resets and restores)."""
+        us = [s.u for s in self._scenes]
+        return (torch.cat([u.goal_pos for u in us]), torch.cat([u.rest_com_height for u in us]),
+                torch.cat([u._com_all[u.asset_idx] for u in us]), torch.stack([u._points_all[u.asset_idx[0]] for u in us]))
+
     # ------------------------------------------------------------------------------------------
     def _each(self, name: str, *args: Any) -> list[Any]:
         """Call a method of every base env (in order of env index)."""
@@ -372,6 +381,7 @@ class LeanRelocateVecEnv:
             return [x for s in self._shards for x in s.recv()]
         for s in self._scenes:
             s.sync()
+        self._consts = None  # the call may change an episode
         return [getattr(s.u, name)(*args) for s in self._scenes]
 
     def get_state(self) -> dict:
@@ -388,6 +398,7 @@ class LeanRelocateVecEnv:
             for s in self._shards:
                 s.recv()
             return
+        self._consts = None
         for row, i in enumerate(idx):
             self._scenes[i].sync()
             self._scenes[i].u.set_state_dict(_rows(state, [row]))
