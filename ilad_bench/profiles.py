@@ -5,22 +5,54 @@ A profile is data. Sections `[task]`, `[demos]` and `[harness]` are read by the 
 overridden from the command line with `--set section.key=value`
 (`--set method.ilad.joint_learning_interval=20`);
 overrides are parsed as TOML values and must keep the type of the field they replace.
+
+`ilad-bench run` checks every job's resolved settings before any work starts (`run.make_jobs`):
+the harness sections here (`check_harness_sections`), overrides of methods the run does not
+include (`check_method_overrides`), and each method's config (`method_config`: field names and
+types, list elements included; then the config's own `validate()`, see `harness.job.build_config`).
 """
 
 from __future__ import annotations
 
+import collections.abc
 import copy
 import dataclasses
+import re
 import tomllib
+import typing
 from pathlib import Path
 from typing import Any, Sequence
 
-from ilad_bench.errors import IladBenchError
+from ilad_bench.errors import IladBenchError, check_choice, check_number
 
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
 
 #: Sections owned by the harness; their keys are checked strictly.
 HARNESS_SECTIONS = ("task", "demos", "harness")
+
+#: What the harness sections' settings may be: (section, key) -> check_number's bounds, or the
+#: allowed values. Keys marked optional may be missing (profiles of earlier runs lack them).
+HARNESS_RULES: dict[tuple[str, str], dict[str, Any] | tuple[str, ...]] = {
+    ("task", "num_envs"): {"integer": True, "ge": 1},
+    ("task", "train_objects"): {"integer": True, "ge": 0},
+    ("task", "test_objects"): {"integer": True, "ge": 0},
+    ("task", "backend"): ("physx_cpu", "physx_cuda"),
+    ("task", "rollout"): ("lean", "gym"),
+    ("demos", "num"): {"integer": True, "ge": 1},
+    ("demos", "planner"): ("cem", "rrt"),
+    ("demos", "delta"): {"gt": 0},
+    ("demos", "execute"): ("best", "mean"),
+    ("demos", "workers"): {"integer": True, "ge": 1},
+    ("harness", "eval_trials"): {"integer": True, "ge": 1},
+    ("harness", "eval_train_trials"): {"integer": True, "ge": 1},
+    ("harness", "eval_every"): {"integer": True, "ge": 0},
+    ("harness", "eval_seed"): {"integer": True, "ge": 0},
+    ("harness", "keep_checkpoints"): {"integer": True, "ge": 1},
+    ("harness", "torch_threads"): {"integer": True, "ge": 1},
+    ("harness", "progress_every_s"): {"gt": 0},
+    ("harness", "cores_per_job"): {"integer": True, "ge": 0},
+}
+OPTIONAL_KEYS = {("task", "rollout"), ("demos", "execute"), ("harness", "cores_per_job")}
 
 
 def available_profiles() -> list[str]:
@@ -54,6 +86,36 @@ def load_profile(name: str, overrides: Sequence[str] = ()) -> dict[str, Any]:
         apply_override(prof, item)
     prof["overrides"] = [o.strip() for o in overrides]
     return prof
+
+
+def check_harness_sections(prof: dict[str, Any]) -> None:
+    """Raise IladBenchError, naming the setting, its value and what is allowed, for a value of
+    `[task]`, `[demos]` or `[harness]` the harness cannot use (`HARNESS_RULES`), or a missing key."""
+    for (section, key), rule in HARNESS_RULES.items():
+        table = prof.get(section, {})
+        if key not in table:
+            if (section, key) in OPTIONAL_KEYS:
+                continue
+            raise IladBenchError(f"profile {prof.get('profile')!r} has no {section}.{key}; add it to its [{section}] section")
+        if isinstance(rule, tuple):
+            check_choice(f"{section}.{key}", table[key], rule)
+        else:
+            check_number(f"{section}.{key}", table[key], **rule)
+    d = prof["demos"]
+    if d["planner"] == "rrt" and d.get("grasp_pose") is False:
+        raise IladBenchError("demos.planner='rrt' plans toward the target grasp: it needs demos.grasp_pose=true")
+
+
+def check_method_overrides(prof: dict[str, Any], methods: Sequence[str]) -> None:
+    """Raise IladBenchError for a `method.<name>.<key>=...` override of a method that is not among
+    `methods` (the run's): it would change nothing, silently."""
+    for item in prof.get("overrides", []):
+        parts = item.partition("=")[0].strip().split(".")
+        if parts[0] == "method" and len(parts) > 1 and parts[1] not in methods:
+            raise IladBenchError(
+                f"--set {item}: method {parts[1]!r} is not being run (methods being run: {', '.join(methods)}); "
+                f"drop the setting or add --method {parts[1]}"
+            )
 
 
 def for_method(prof: dict[str, Any], method: str) -> dict[str, Any]:
@@ -136,7 +198,9 @@ def method_config(config_cls: type, prof: dict[str, Any], method: str) -> Any:
     """Build the method's typed config from the dataclass defaults and `[method.<name>]`.
 
     Unknown fields raise IladBenchError listing the dataclass's fields; values are checked
-    against the default's type when there is one.
+    against the default's type when there is one, list and tuple fields element by element
+    against the field's annotation (`pointnet_widths = [16, "a"]` is refused); an error of the
+    config's own `__post_init__` is named as the setting (`method_setting_error`).
     """
     values = dict(prof.get("method", {}).get(method, {}))
     if not dataclasses.is_dataclass(config_cls):
@@ -148,10 +212,58 @@ def method_config(config_cls: type, prof: dict[str, Any], method: str) -> Any:
             f"unknown field(s) {', '.join(unknown)} for method {method!r}; its fields: {', '.join(sorted(fields))}"
         )
     defaults = config_cls()
+    try:
+        hints = typing.get_type_hints(config_cls)
+    except Exception:  # noqa: BLE001 - a plugin's annotation that does not resolve: checked by the defaults only
+        hints = {}
     for k, v in list(values.items()):
         current = getattr(defaults, k)
+        item = f"method.{method}.{k}={v!r}"
         if isinstance(current, (bool, int, float, str)):
-            values[k] = _coerce(v, current, f"method.{method}.{k}={v!r}")
+            values[k] = _coerce(v, current, item)
+        elif typing.get_origin(hints.get(k)) in (tuple, list, collections.abc.Sequence):
+            values[k] = _coerce_sequence(v, hints[k], current, item)
         elif isinstance(current, tuple) and isinstance(v, list):
             values[k] = tuple(v)
-    return dataclasses.replace(defaults, **values)
+    try:
+        return dataclasses.replace(defaults, **values)
+    except IladBenchError as e:  # the config's own __post_init__ checks
+        raise method_setting_error(method, defaults, e) from None
+
+
+def method_setting_error(method: str, cfg: Any, error: IladBenchError) -> IladBenchError:
+    """`error` from the config of `method` named as a setting: "iterations=-3: ..." becomes
+    "method.rl.iterations=-3: ..." (a message that starts with a field of `cfg`), anything else
+    "method 'rl': ..."."""
+    msg = str(error)
+    m = re.match(r"(\w+)=", msg)
+    fields = {f.name for f in dataclasses.fields(cfg)} if dataclasses.is_dataclass(cfg) else set()
+    return IladBenchError(f"method.{method}.{msg}" if m and m.group(1) in fields else f"method {method!r}: {msg}")
+
+
+_ELEMENT_TYPES = {bool: "bool", int: "int", float: "float", str: "str"}
+
+
+def _coerce_sequence(value: Any, hint: Any, current: Any, item: str) -> Any:
+    """Check a list value against a field annotated `tuple[int, ...]`, `tuple[float, float]`,
+    `list[str]`, ...: a list whose elements have the annotated types (an int may stand for a
+    float); a tuple for a tuple field. Elements of other annotated types are not checked."""
+    args = typing.get_args(hint)
+    fixed = typing.get_origin(hint) is tuple and bool(args) and args[-1] is not Ellipsis
+    elem = None if fixed or not args else args[0]
+    if fixed:
+        expected = f"a list of {len(args)} ({', '.join(_ELEMENT_TYPES.get(a, 'any') for a in args)})"
+    else:
+        expected = f"a list of {_ELEMENT_TYPES[elem]}" if elem in _ELEMENT_TYPES else "a list"
+    like = f" (like {list(current)!r})" if isinstance(current, (list, tuple)) else ""
+    if not isinstance(value, (list, tuple)) or (fixed and len(value) != len(args)):
+        raise IladBenchError(f"{item}: expected {expected}{like}")
+    out = []
+    for i, (x, t) in enumerate(zip(value, list(args) if fixed else [elem] * len(value))):
+        if t in _ELEMENT_TYPES:
+            try:
+                x = _coerce(x, t(), item)
+            except IladBenchError:
+                raise IladBenchError(f"{item}: expected {expected}{like}; element {i + 1} is {x!r}") from None
+        out.append(x)
+    return tuple(out) if typing.get_origin(hint) is tuple or isinstance(current, tuple) else out

@@ -424,8 +424,11 @@ class LeanRelocateVecEnv:
 
 # ----------------------------------------------------------------------------------------------
 # worker processes: each holds a LeanRelocateVecEnv over its rows and answers the parent's pipe
-def _shard_main(conn: Any, category: str, num_envs: int, kwargs: dict) -> None:
-    """A worker's loop; it exits when the parent says so or its pipe closes (the parent died)."""
+def _shard_main(conn: Any, category: str, num_envs: int, kwargs: dict, parent_pid: int) -> None:
+    """A worker's loop; it exits when the parent says so, its pipe closes, or the parent dies."""
+    from ilad_bench.procs import die_with_parent
+
+    die_with_parent(parent_pid)
     torch.set_num_threads(1)
     env = LeanRelocateVecEnv(category, num_envs, workers=1, **kwargs)
     conn.send((env.max_episode_steps, env.single_action_dim))
@@ -460,7 +463,7 @@ class _ShardClient:
         self.rows = rows
         self.conn, child = ctx.Pipe()
         os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
-        self.proc = ctx.Process(target=_shard_main, args=(child, category, num_envs, kwargs), daemon=True)
+        self.proc = ctx.Process(target=_shard_main, args=(child, category, num_envs, kwargs, os.getpid()), daemon=True)
         self.proc.start()
         child.close()
 

@@ -63,9 +63,10 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
     assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4")) == 0
     assert "skipped" in capsys.readouterr().err
     assert (rd / "eval_test.json").stat().st_mtime_ns == mtime
-    # an override of another method's section leaves this job's configuration alone: still skipped
-    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4", "method.ilad.iterations=7")) == 0
-    assert "skipped" in capsys.readouterr().err
+    # an override of a method the run does not include is refused (it would change nothing); in a
+    # sweep of both, it leaves this job's configuration alone (tests/test_validation.py)
+    with pytest.raises(IladBenchError, match="method 'ilad' is not being run"):
+        run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4", "method.ilad.iterations=7"))
     # how rollouts run (lean or gym, cores per job) does not change a result: still skipped
     assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=4", "task.rollout=gym", "harness.cores_per_job=2")) == 0
     assert "skipped" in capsys.readouterr().err

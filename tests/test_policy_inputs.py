@@ -128,11 +128,25 @@ def test_features_forward_and_mean_from_features_agree() -> None:
 
 # --- the trainer ------------------------------------------------------------------------------
 
-def test_demo_statistics_and_per_dimension_log_std_after_pretraining(tmp_path: Path) -> None:
-    tr = make_trainer(dapg_cfg(iterations=0, min_log_std=-2.5), dapg_spec(), tmp_path)
+def log_std_at_start(tr: Trainer) -> list[float]:
+    """Run `tr` (iterations >= 1) and return the log std its first iteration starts from."""
+    seen: list[list[float]] = []
+    first = tr.iteration
+
+    def iteration(env: Any, k: int) -> dict[str, float]:
+        seen.append(tr.policy.log_std.tolist())
+        return first(env, k)
+
+    tr.iteration = iteration  # type: ignore[method-assign]
     tr.run()
-    it, state = tr.ctx.checkpoints.latest()
-    assert it == 0 and state["obs_norm"] == "demos"  # "auto" with demos
+    return seen[0]
+
+
+def test_demo_statistics_and_per_dimension_log_std_after_pretraining(tmp_path: Path) -> None:
+    tr = make_trainer(dapg_cfg(iterations=1, min_log_std=-2.5), dapg_spec(), tmp_path)
+    tr.run()
+    state = torch.load(tr.ctx.checkpoints.path(0), map_location="cpu", weights_only=False)  # saved after BC pre-training
+    assert state["iteration"] == 0 and state["obs_norm"] == "demos"  # "auto" with demos
     policy = policy_from_state(state)
     norm = policy.obs_norm
     assert float(norm.count) == 4
@@ -149,12 +163,10 @@ def test_demo_statistics_and_per_dimension_log_std_after_pretraining(tmp_path: P
 
 
 def test_log_std_stays_scalar_without_demos_or_when_switched_off(tmp_path: Path) -> None:
-    tr = make_trainer(dapg_cfg(iterations=0, init_log_std=-1.0, init_log_std_from_demos=False), dapg_spec(), tmp_path / "off")
-    tr.run()
-    assert tr.policy.log_std.tolist() == [-1.0, -1.0]
-    rl = make_trainer(RLConfig(**{**SMALL, "iterations": 0}, init_log_std=-1.0), TrainerSpec(method="rl"), tmp_path / "rl")
-    rl.run()
-    assert rl.policy.log_std.tolist() == [-1.0, -1.0] and rl.obs_norm == "running"
+    tr = make_trainer(dapg_cfg(iterations=1, init_log_std=-1.0, init_log_std_from_demos=False), dapg_spec(), tmp_path / "off")
+    assert log_std_at_start(tr) == [-1.0, -1.0]
+    rl = make_trainer(RLConfig(**{**SMALL, "iterations": 1}, init_log_std=-1.0), TrainerSpec(method="rl"), tmp_path / "rl")
+    assert log_std_at_start(rl) == [-1.0, -1.0] and rl.obs_norm == "running"
 
 
 @pytest.mark.parametrize("mode", ["running", "none", "demos"])

@@ -357,13 +357,14 @@ def build_many(recipe_list: list[Recipe], params: dict[str, Any] | None = None, 
         for j in jobs:
             record(_build_one(j))
     else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
+
+        from ilad_bench.procs import worker_pool
 
         # longest first (mugs: the most CoACD work) so the pool finishes evenly
         order = {"mug": 0, "camera": 1, "remote": 2, "bottle": 3, "can": 4}
         jobs.sort(key=lambda j: order.get(j[0].category, 5))
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+        with worker_pool(workers) as ex:
             futs = [ex.submit(_build_one, j) for j in jobs]
             for f in as_completed(futs):
                 record(f.result())

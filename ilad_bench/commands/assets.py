@@ -202,5 +202,8 @@ SUBCOMMANDS = {
 
 
 def main(argv: list[str]) -> int:
-    """Parse `ilad-bench assets SUBCOMMAND ...` and run it."""
-    return run_subcommand("ilad-bench assets", SUBCOMMANDS, argv, doc=__doc__)
+    """Parse `ilad-bench assets SUBCOMMAND ...` and run it (SIGTERM stops it as Ctrl-C does)."""
+    from ilad_bench.procs import sigterm_as_interrupt
+
+    with sigterm_as_interrupt():
+        return run_subcommand("ilad-bench assets", SUBCOMMANDS, argv, doc=__doc__)

@@ -75,17 +75,26 @@ def main(argv: list[str]) -> int:
     from ilad_bench.harness.evaluate import evaluate
     from ilad_bench.harness.job import SPLIT_SEED_OFFSET, job_from_run_dir, make_tasks
     from ilad_bench.harness.store import FileCheckpointStore
-    from ilad_bench.io import atomic_write_json
+    from ilad_bench.io import atomic_write_json, read_json
 
     cfg = tyro.cli(EvalConfig, args=argv, prog="ilad-bench eval")
     job = job_from_run_dir(cfg.run_dir)
     spec, mcfg, _, _ = job.resolve()
     prof = job.profile
     h = prof["harness"]
-    found = FileCheckpointStore(cfg.run_dir).load_latest()
-    if found is None:
-        raise IladBenchError(f"{cfg.run_dir} has no loadable checkpoint yet (checkpoints/ckpt_*.pt)")
-    it, state, _ = found
+    store = FileCheckpointStore(cfg.run_dir)
+    done_file = Path(cfg.run_dir) / "train_done.json"
+    if done_file.exists():  # a finished run: the checkpoint it finished with, verified by hash
+        try:
+            done = read_json(done_file)
+        except ValueError as e:
+            raise IladBenchError(f"{done_file} is unreadable ({e}); delete it and rerun the job to redo the final evaluation") from e
+        it, state = store.load_finished(done)
+    else:  # still training: its newest loadable checkpoint
+        found = store.load_latest()
+        if found is None:
+            raise IladBenchError(f"{cfg.run_dir} has no loadable checkpoint yet (checkpoints/ckpt_*.pt)")
+        it, state, _ = found
     trials = cfg.trials or int(h["eval_trials"])
     seed_base = int(h["eval_seed"]) + SPLIT_SEED_OFFSET[cfg.split]
     tasks = make_tasks(prof, mcfg, job.category)

@@ -56,22 +56,27 @@ MULTI_VALUE_FLAGS = ("--method", "--category", "--seed", "--set")
 
 
 def make_jobs(cfg: RunConfig, command: str = "") -> list:
-    """The jobs of a run command (validates methods, categories, profile and overrides)."""
+    """The jobs of a run command. Everything is checked here, before any job, demo or asset
+    work starts: methods, categories, seeds, the harness sections (`check_harness_sections`),
+    overrides of methods the run does not include, and every method's resolved config
+    (`build_config`: fields, types, the config's own `validate()`)."""
     from ilad_bench.harness.job import Job, build_config, check_categories, resolve_method
-    from ilad_bench.profiles import for_method, load_profile
+    from ilad_bench.profiles import check_harness_sections, check_method_overrides, for_method, load_profile
 
     overrides = list(cfg.set)
     if cfg.demos is not None:
         overrides.append(f"demos.num={cfg.demos}")
     prof = load_profile(cfg.profile, overrides)
+    check_harness_sections(prof)
     cats = check_categories(list(cfg.category))
     seeds = list(cfg.seed) if cfg.seed else list(range(cfg.seeds))
     if not seeds:
         raise IladBenchError("no seeds: give --seeds N (N >= 1) or --seed S ...")
+    specs = {m: resolve_method(m) for m in cfg.method}
+    check_method_overrides(prof, list(dict.fromkeys(spec.name for spec in specs.values())))
     scoped = {}
-    for m in cfg.method:
-        spec = resolve_method(m)
-        build_config(spec, prof)  # fail fast on unknown methods or fields
+    for m, spec in specs.items():
+        build_config(spec, prof)  # fail fast: unknown fields, wrong types, values the method cannot use
         scoped[m] = for_method(prof, spec.name)  # each job sees only its own method's settings
     out = cfg.out if cfg.out is not None else paths.runs_dir() / prof["profile"]
     # seed-major order: the first jobs of a sweep cover every method
@@ -80,7 +85,14 @@ def make_jobs(cfg: RunConfig, command: str = "") -> list:
 
 
 def main(argv: list[str]) -> int:
-    """Run the sweep; exit 1 when a job failed."""
+    """Run the sweep; exit 1 when a job failed. SIGTERM stops it as Ctrl-C does (no workers left)."""
+    from ilad_bench.procs import sigterm_as_interrupt
+
+    with sigterm_as_interrupt():
+        return _sweep(argv)
+
+
+def _sweep(argv: list[str]) -> int:
     from ilad_bench.harness.executors import run_jobs
 
     cfg = tyro.cli(RunConfig, args=merge_repeated(argv, MULTI_VALUE_FLAGS), prog="ilad-bench run")

@@ -578,10 +578,11 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
             finally:
                 worker.close()
         else:
-            import multiprocessing as mp
-            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+            from concurrent.futures import FIRST_COMPLETED, wait
 
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_process, initargs=(spec, rollout)) as pool:
+            from ilad_bench.procs import worker_pool
+
+            with worker_pool(workers, initializer=_init_process, initargs=(spec, rollout)) as pool:
                 pending = set()
                 it = iter(todo)
                 while True:

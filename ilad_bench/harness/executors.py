@@ -4,15 +4,15 @@ function (`ilad_bench.harness.job.run_job`) writing to the same run folders."""
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from typing import Any
 
 from ilad_bench.errors import IladBenchError
 from ilad_bench.harness.job import Job, _fmt_s, run_job
+from ilad_bench.procs import worker_pool
 
 EXECUTORS = ("local", "ray")
 
@@ -56,7 +56,8 @@ def default_workers() -> int:
 
 def run_local(jobs: list[Job], workers: int | None = None, progress: SweepProgress | None = None) -> list[dict[str, Any]]:
     """Run `jobs` in a spawn process pool of `workers` (default: the CPU count, at most one per
-    job); with one worker, in this process."""
+    job; they die with this process, and an interrupt terminates them); with one worker, in
+    this process."""
     progress = progress or SweepProgress(len(jobs))
     workers = min(workers or default_workers(), max(1, len(jobs)))
     cores = max(1, default_workers() // workers)  # each job's share of the machine
@@ -65,7 +66,7 @@ def run_local(jobs: list[Job], workers: int | None = None, progress: SweepProgre
         for job in jobs:
             progress.add(run_job(job))
         return progress.results
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    with worker_pool(workers) as pool:
         futures = [pool.submit(run_job, job) for job in jobs]
         for fut in as_completed(futures):
             progress.add(fut.result())

@@ -155,7 +155,13 @@ class Job:
 
 def build_config(spec: MethodSpec, prof: dict[str, Any]) -> Any:
     """The method's config from its defaults and `[method.<name>]`. A `num_demos` field is set
-    from `demos.num` (`--demos N`), the one place the demo count is chosen."""
+    from `demos.num` (`--demos N`), the one place the demo count is chosen. The config is then
+    checked by its own `validate()` when it has one (the built-in methods' rules live on
+    `learning.trainer.PGConfig`, which the trainer calls too), plus the policy's input
+    normalization against whether the method has demos (`trainer.resolve_obs_norm`); an error
+    names the setting as `method.<name>.<field>`."""
+    from ilad_bench.profiles import method_setting_error
+
     cfg = method_config(spec.config_cls, prof, spec.name)
     if "num_demos" in {f.name for f in dataclasses.fields(cfg)}:
         section = prof.get("method", {}).get(spec.name, {})
@@ -166,6 +172,15 @@ def build_config(spec: MethodSpec, prof: dict[str, Any]) -> Any:
                 "set the demo count with --demos N (or --set demos.num=N) only"
             )
         cfg = dataclasses.replace(cfg, num_demos=num)
+    try:
+        if callable(getattr(cfg, "validate", None)):
+            cfg.validate()
+        from ilad_bench.learning.trainer import PolicyConfig, resolve_obs_norm
+
+        if isinstance(cfg, PolicyConfig):
+            resolve_obs_norm(cfg, spec.name, bool(spec.needs_demos(cfg)))
+    except IladBenchError as e:
+        raise method_setting_error(spec.name, cfg, e) from None
     return cfg
 
 
@@ -422,6 +437,39 @@ def run_job(job: Job) -> dict[str, Any]:
 
 
 def _run_job(job: Job) -> dict[str, Any]:
+    """One job under its run folder's lock (kept beside the folders, so a refused job leaves
+    nothing behind): a second `run` on a busy folder is refused, not run twice."""
+    from filelock import Timeout
+
+    _, _, _, run_dir = job.resolve()
+    rel = run_dir.relative_to(Path(job.out)) if run_dir.is_relative_to(Path(job.out)) else Path(run_dir.name)
+    lock = _lock(Path(job.out) / ".locks" / ("-".join(rel.parts) + ".lock"))
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        raise IladBenchError(f"{run_dir} is in use by another `ilad-bench run` (lock {lock.lock_file}); "
+                             "wait for it to finish, or use another --out") from None
+    try:
+        return _run_job_locked(job)
+    finally:
+        lock.release()
+
+
+def _unreadable_config(run_dir: Path, config: dict[str, Any], config_hash: str) -> None:
+    """config.json of `run_dir` cannot be read: rebuild it when the folder provably holds this
+    configuration's run (a finished result carrying the same hash), refuse otherwise."""
+    try:
+        res = read_json(run_dir / RESULT_FILE)
+    except (OSError, ValueError):
+        res = None
+    if isinstance(res, dict) and res.get("config_hash") == config_hash:
+        atomic_write_json(run_dir / "config.json", {**config, "config_hash": config_hash})
+        return
+    raise IladBenchError(f"{run_dir / 'config.json'} is unreadable, so nothing says which configuration this folder's "
+                         "run has; delete the folder to restart it, or use another --out")
+
+
+def _run_job_locked(job: Job) -> dict[str, Any]:
     spec, cfg, variant, run_dir = job.resolve()
     summary = {"job": job.name, "run_dir": str(run_dir)}
     prof = job.profile
@@ -439,18 +487,28 @@ def _run_job(job: Job) -> dict[str, Any]:
     }
     config_hash = hash_json(_result_relevant(config))
     cfg_file = run_dir / "config.json"
+    known_hashes = {config_hash}
     if cfg_file.exists():
         try:
             old = read_json(cfg_file)
+            if not isinstance(old, dict):
+                raise ValueError("not a JSON object")
         except ValueError:
-            old = None
+            _unreadable_config(run_dir, config, config_hash)
+            old = {"config_hash": config_hash}
         # re-hashed from its content: folders written before a hash change are still recognized
-        if old is not None and config_hash not in (old.get("config_hash"), _rehash(old)):
+        if config_hash not in (old.get("config_hash"), _rehash(old)):
             raise IladBenchError(
                 f"{run_dir} holds a run with a different configuration; use another --out, or delete the folder to restart it"
             )
+        known_hashes.add(old.get("config_hash"))
+    elif (run_dir / RESULT_FILE).exists() or (run_dir / "checkpoints").exists():
+        _unreadable_config(run_dir, config, config_hash)  # config.json deleted: the same rule
     if is_done(run_dir):
         res = read_json(run_dir / RESULT_FILE)
+        if res.get("config_hash") not in known_hashes:
+            raise IladBenchError(f"{run_dir / RESULT_FILE} was made with another configuration than its config.json says; "
+                                 "delete the folder to restart it")
         return {**summary, "status": "skipped", "success_at_end": res["success_at_end"]}
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(cfg_file, {**config, "config_hash": config_hash})
@@ -480,10 +538,11 @@ def _run_job(job: Job) -> dict[str, Any]:
     found = store0.load_latest()
     resume_it = None if found is None else found[0]
     elapsed_before = 0.0 if found is None else float(found[2].get("elapsed_s", 0.0))
-    del found
     # checkpoint c = c iterations done: rows of iterations >= c came from a killed attempt and
     # are redone (api.CheckpointStore)
-    logger = MetricsLogger(run_dir, prefix=f"[{job.name}] ", resume_after=-1 if resume_it is None else resume_it - 1)
+    rows = None if found is None else found[2].get("metrics")  # the rows the checkpoint was saved with
+    logger = MetricsLogger(run_dir, prefix=f"[{job.name}] ", resume_after=-1 if resume_it is None else resume_it - 1, rows=rows)
+    del found
     store = FileCheckpointStore(run_dir, keep=int(h["keep_checkpoints"]), rng=rng, logger=logger, elapsed_s=elapsed_before)
     progress = _Progress(job, logger, getattr(cfg, "iterations", None), float(h["progress_every_s"]))
     if resume_it is not None:
@@ -532,12 +591,13 @@ def _run_job(job: Job) -> dict[str, Any]:
                 eval_train(state["last_it"], state["last_agent"])
             logger.flush()
             latest_its = store.iterations()
-            atomic_write_json(done_file, {"iteration": latest_its[-1] if latest_its else None, "train_wall_s": store.elapsed_s()})
-        train_wall = float(read_json(done_file).get("train_wall_s", 0.0))
-        final = store.load_latest()
-        if final is None:
-            raise IladBenchError(f"method {spec.name!r} finished training without saving a checkpoint (ctx.checkpoints.save)")
-        it, ckpt_state, _ = final
+            if not latest_its:
+                raise IladBenchError(f"method {spec.name!r} finished training without saving a checkpoint (ctx.checkpoints.save)")
+            atomic_write_json(done_file, {"iteration": latest_its[-1], "train_wall_s": store.elapsed_s(),
+                                          **store.fingerprint(latest_its[-1])})
+        done = read_json(done_file)
+        train_wall = float(done.get("train_wall_s", 0.0))
+        it, ckpt_state = store.load_finished(done)
         agent = spec.load_agent(cfg, ckpt_state, ctx)
         t0 = time.monotonic()
         env = test_task.make(num_envs, split="test", seed=eval_seed)

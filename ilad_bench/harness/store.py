@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from ilad_bench.io import atomic_path, atomic_torch_save
+from ilad_bench.errors import IladBenchError
+from ilad_bench.io import atomic_path, atomic_torch_save, sha256_file
 
 HARNESS_KEY = "__ilad_bench_harness__"
 _CKPT_RE = re.compile(r"^ckpt_(\d+)\.pt$")
@@ -35,9 +36,13 @@ _CKPT_RE = re.compile(r"^ckpt_(\d+)\.pt$")
 class MetricsLogger:
     """Scalars to CSV/Parquet (atomic rewrites) and TensorBoard; messages to stderr and log.txt."""
 
-    def __init__(self, run_dir: Path, *, prefix: str = "", resume_after: int | None = None, flush_every_s: float = 5.0):
+    def __init__(self, run_dir: Path, *, prefix: str = "", resume_after: int | None = None, flush_every_s: float = 5.0,
+                 rows: dict[int, dict[str, float]] | None = None):
         """Open the logs of `run_dir`. With `resume_after=k`, rows and TensorBoard events of
-        iterations after k (logged by a killed attempt past its last checkpoint) are dropped."""
+        iterations after k (logged by a killed attempt past its last checkpoint) are dropped.
+        `rows`: the rows a checkpoint was saved with (`FileCheckpointStore.save` keeps them);
+        given, they replace metrics.csv's rows up to k, so a damaged metrics file is rewritten from
+        the checkpoint instead of being parsed."""
         self.run_dir = Path(run_dir)
         self.prefix = prefix
         self.flush_every_s = flush_every_s
@@ -46,7 +51,10 @@ class MetricsLogger:
         self._dirty = False
         csv = self.run_dir / "metrics.csv"
         dropped = False
-        if csv.exists():
+        if rows is not None:
+            self._rows = {int(k): dict(v) for k, v in rows.items() if resume_after is None or int(k) <= resume_after}
+            dropped = True  # rewrite the files from the checkpoint's rows
+        elif csv.exists():
             for step, row in read_metrics(csv).items():
                 if resume_after is None or step <= resume_after:
                     self._rows[step] = row
@@ -103,6 +111,10 @@ class MetricsLogger:
         with atomic_path(self.run_dir / "metrics.parquet") as tmp:
             df.to_parquet(tmp)
         self._dirty = False
+
+    def rows(self) -> dict[int, dict[str, float]]:
+        """A copy of every row logged so far ({iteration: {name: value}})."""
+        return {k: dict(v) for k, v in self._rows.items()}
 
     def close(self) -> None:
         """Flush everything and close TensorBoard."""
@@ -161,6 +173,7 @@ class FileCheckpointStore:
         payload = dict(state)
         payload[HARNESS_KEY] = {
             "iteration": int(iteration),
+            "metrics": None if self.logger is None else self.logger.rows(),
             "elapsed_s": self.elapsed_s(),
             "torch_rng": torch.get_rng_state(),
             "numpy_rng": np.random.get_state(),
@@ -189,6 +202,33 @@ class FileCheckpointStore:
             harness = payload.pop(HARNESS_KEY, {}) or {}
             return it, payload, harness
         return None
+
+    def fingerprint(self, iteration: int) -> dict[str, str]:
+        """{"checkpoint": file name, "sha256": content hash} of the checkpoint of `iteration`
+        (what train_done.json pins as the run's final policy)."""
+        path = self.path(int(iteration))
+        return {"checkpoint": path.name, "sha256": sha256_file(path)}
+
+    def load_finished(self, done: dict[str, Any]) -> tuple[int, dict[str, Any]]:
+        """(iteration, method state) of the checkpoint a finished run's train_done.json pins,
+        verified by its hash; a damaged or missing one is an error, never silently replaced by
+        an older checkpoint (folders from before the pin: the newest loadable checkpoint)."""
+        import torch
+
+        if "sha256" not in done:
+            found = self.load_latest()
+            if found is None:
+                raise IladBenchError(f"{self.dir} holds no loadable checkpoint")
+            return found[0], found[1]
+        path = self.dir / str(done["checkpoint"])
+        if not path.is_file():
+            raise IladBenchError(f"{path}, the checkpoint this run finished with, is missing; delete the run folder to retrain it")
+        if sha256_file(path) != done["sha256"]:
+            raise IladBenchError(f"{path}, the checkpoint this run finished with, is damaged (its SHA-256 differs from "
+                                 "train_done.json's); delete the run folder to retrain it")
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+        payload.pop(HARNESS_KEY, None)
+        return int(done["iteration"]), payload
 
     def latest(self, restore_rng: bool = True) -> tuple[int, dict[str, Any]] | None:
         """Newest loadable checkpoint as (iteration, state), or None. This is how a method resumes:

@@ -13,6 +13,7 @@ from typing import Sequence
 import torch
 from torch import nn
 
+from ilad_bench.errors import check_number
 from ilad_bench.learning.networks import GaussianPolicy
 
 
@@ -32,6 +33,16 @@ class BCConfig:
     """Adam learning rate of the joint-learning update (authors' code)."""
     joint_batch_size: int = 2048
     """Mini-batch size of the joint-learning update (authors' code)."""
+
+
+def check_bc_config(cfg: BCConfig) -> None:
+    """Raise IladBenchError for BCConfig values behaviour cloning cannot use (0 epochs: no update)."""
+    for name in ("pretrain_epochs", "joint_epochs"):
+        check_number(name, getattr(cfg, name), integer=True, ge=0)
+    for name in ("pretrain_batch_size", "joint_batch_size"):
+        check_number(name, getattr(cfg, name), integer=True, ge=1)
+    for name in ("pretrain_lr", "joint_lr"):
+        check_number(name, getattr(cfg, name), gt=0)
 
 
 def bc_loss(policy: GaussianPolicy, obs: dict[str, torch.Tensor], actions: torch.Tensor) -> torch.Tensor:

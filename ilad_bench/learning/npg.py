@@ -19,7 +19,7 @@ import torch
 from torch import nn
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
-from ilad_bench.errors import IladBenchError
+from ilad_bench.errors import IladBenchError, check_number
 
 #: Values of NPGConfig.line_search.
 LINE_SEARCHES = ("kl_surrogate", "kl", "none")
@@ -95,6 +95,13 @@ def check_npg_config(cfg: NPGConfig) -> None:
     """Raise IladBenchError for an NPGConfig value the step cannot use."""
     if cfg.line_search not in LINE_SEARCHES:
         raise IladBenchError(f"line_search={cfg.line_search!r} is not one of {', '.join(LINE_SEARCHES)}")
+    check_number("kl_target", cfg.kl_target, gt=0)
+    check_number("cg_iters", cfg.cg_iters, integer=True, ge=1)
+    check_number("cg_damping", cfg.cg_damping, ge=0)
+    check_number("max_backtracks", cfg.max_backtracks, integer=True, ge=1)
+    check_number("backtrack_ratio", cfg.backtrack_ratio, gt=0, lt=1)
+    check_number("gamma", cfg.gamma, ge=0, le=1)
+    check_number("gae_lambda", cfg.gae_lambda, ge=0, le=1)
 
 
 def npg_step(

@@ -29,8 +29,8 @@ from typing import Any, Callable
 import torch
 
 from ilad_bench.api import MethodContext
-from ilad_bench.errors import IladBenchError
-from ilad_bench.learning.bc import BCConfig, bc_pretrain, joint_learning_update
+from ilad_bench.errors import IladBenchError, check_number
+from ilad_bench.learning.bc import BCConfig, bc_pretrain, check_bc_config, joint_learning_update
 from ilad_bench.learning.demos import DemoBatch, prepare_demos
 from ilad_bench.learning.gae import discounted_returns, gae_advantages
 from ilad_bench.learning.networks import GaussianPolicy, PointNetEncoder, ValueBaseline, gaussian_kl, gaussian_log_prob
@@ -102,10 +102,26 @@ class PGConfig(BaselineConfig, NPGConfig, PolicyConfig):
     checkpoint_every: int = 10
     """Save a checkpoint every this many iterations (and at the end)."""
 
+    def validate(self) -> None:
+        """Raise IladBenchError (`field=value: what is allowed`) for a value training cannot use.
+        The one place of these rules: the Trainer calls it, and the harness calls it for every job
+        of a run before any work starts (`harness.job.build_config`). Subclasses extend it."""
+        check_policy_config(self)
+        check_npg_config(self)
+        check_baseline_config(self)
+        for name in ("iterations", "trajectories_per_iter", "num_envs", "checkpoint_every"):
+            check_number(name, getattr(self, name), integer=True, ge=1)
+
 
 @dataclasses.dataclass
 class PointCloudPGConfig(BCConfig, PointNetConfig, PGConfig):
     """PGConfig plus the PointNet encoder and its behaviour-cloning options (RL+PC, DAPG+PC, ILAD)."""
+
+    def validate(self) -> None:
+        """PGConfig's rules plus the PointNet's and behaviour cloning's."""
+        super().validate()
+        check_widths("pointnet_widths", self.pointnet_widths, nonempty=True)
+        check_bc_config(self)
 
 
 @dataclasses.dataclass
@@ -119,6 +135,11 @@ class DemoPGConfig(PointCloudPGConfig):
     """lambda0 of the demo weight lambda0 * lambda1^k (paper supplementary: 0.1)."""
     lambda1: float = 0.99
     """lambda1 of the demo weight lambda0 * lambda1^k (paper supplementary: 0.99)."""
+
+    def validate(self) -> None:
+        """PointCloudPGConfig's rules plus the demo count's."""
+        super().validate()
+        check_number("num_demos", self.num_demos, integer=True, ge=0)
 
 
 def demos_label(num_demos: int) -> str:
@@ -187,8 +208,25 @@ class PolicyAgent:
         return mean.clamp(-1.0, 1.0)
 
 
+def check_widths(name: str, widths: Any, nonempty: bool = False) -> None:
+    """Raise IladBenchError unless `widths` is a list of layer widths (integers >= 1)."""
+    ok = isinstance(widths, (tuple, list)) and (bool(widths) or not nonempty)
+    if not ok or not all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths):
+        raise IladBenchError(f"{name}={widths!r}: must be a list of integers >= 1" + (" (at least one)" if nonempty else ""))
+
+
+def check_baseline_config(cfg: BaselineConfig) -> None:
+    """Raise IladBenchError for BaselineConfig values the V (and Q) fit cannot use."""
+    check_widths("baseline_hidden", cfg.baseline_hidden)
+    check_number("baseline_lr", cfg.baseline_lr, gt=0)
+    check_number("baseline_epochs", cfg.baseline_epochs, integer=True, ge=0)
+    check_number("baseline_batch_size", cfg.baseline_batch_size, integer=True, ge=1)
+
+
 def check_policy_config(cfg: PolicyConfig) -> None:
     """Raise IladBenchError for PolicyConfig values the policy cannot use."""
+    check_widths("policy_hidden", cfg.policy_hidden)
+    check_number("init_log_std", cfg.init_log_std)
     if cfg.obs_norm not in OBS_NORMS:
         raise IladBenchError(f"obs_norm={cfg.obs_norm!r} is not one of {', '.join(OBS_NORMS)}")
     if not math.isfinite(cfg.min_log_std):
@@ -276,9 +314,7 @@ class Trainer:
             raise IladBenchError(f"method {spec.method}: use_pointcloud needs a PointCloudPGConfig")
         if (spec.pretrain or spec.demo_weights is not None) and ctx.load_demos is None:
             raise IladBenchError(f"method {spec.method} needs demonstrations but the context has no load_demos; the harness must provide it when needs_demos(cfg) is true")
-        if cfg.trajectories_per_iter < 1 or cfg.num_envs < 1 or cfg.iterations < 0:
-            raise IladBenchError("iterations >= 0, trajectories_per_iter >= 1 and num_envs >= 1 are required")
-        check_npg_config(cfg)
+        cfg.validate()
         self.obs_norm = resolve_obs_norm(cfg, spec.method, spec.needs_demos)
         self.cfg, self.spec, self.ctx = cfg, spec, ctx
         self.device = ctx.device

@@ -1,0 +1,87 @@
+"""Run folders that cannot lie (issue 13), by fault injection on real toy runs: a truncated
+config.json, a cut metrics.csv, a damaged final checkpoint, and two runs on one folder."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from filelock import FileLock
+
+from ilad_bench.commands import eval as eval_cmd, run as run_cmd
+from ilad_bench.errors import IladBenchError
+from ilad_bench.harness.job import _run_job
+from ilad_bench.harness.store import read_metrics
+from ilad_bench.io import read_json
+
+TESTS = Path(__file__).resolve().parent
+sys.path.insert(0, str(TESTS))
+from test_harness import _run_args  # noqa: E402
+
+
+def _job(out: Path, *extra: str):
+    return run_cmd.make_jobs(run_cmd.tyro.cli(run_cmd.RunConfig, args=_run_args(out, *extra)))[0]
+
+
+def _finished(out: Path, iterations: int = 4) -> Path:
+    assert run_cmd.main(_run_args(out, f"method.toy.iterations={iterations}")) == 0
+    return out / "toy" / "bottle" / "seed0"
+
+
+def test_truncated_config_json_is_rebuilt_only_when_the_result_proves_it(tmp_path: Path) -> None:
+    rd = _finished(tmp_path)
+    good = (rd / "config.json").read_text()
+    (rd / "config.json").write_text(good[: len(good) // 2])
+    # the same command: the result carries this configuration's hash -> rebuilt, skipped
+    assert _run_job(_job(tmp_path, "method.toy.iterations=4"))["status"] == "skipped"
+    assert json.loads((rd / "config.json").read_text())["config_hash"] == json.loads(good)["config_hash"]
+    # other settings over a truncated config.json: refused, never accepted as finished
+    (rd / "config.json").write_text(good[:40])
+    with pytest.raises(IladBenchError, match="unreadable"):
+        _run_job(_job(tmp_path, "method.toy.iterations=5"))
+    # an unfinished folder (checkpoints, no result) with an unreadable config.json: refused
+    (rd / "eval_test.json").unlink()
+    with pytest.raises(IladBenchError, match="unreadable"):
+        _run_job(_job(tmp_path, "method.toy.iterations=4"))
+
+
+def test_cut_metrics_file_is_rewritten_from_the_checkpoint_on_resume(tmp_path: Path) -> None:
+    rd = _finished(tmp_path)
+    whole = read_metrics(rd / "metrics.csv")
+    # a killed attempt: no final files, newest checkpoint gone, metrics.csv cut inside a number
+    for name in ("eval_test.json", "train_done.json"):
+        (rd / name).unlink()
+    (rd / "checkpoints" / "ckpt_00000004.pt").unlink()
+    text = (rd / "metrics.csv").read_text()
+    cut = text.rindex(",") + 3  # inside the last value of the last row
+    (rd / "metrics.csv").write_text(text[:cut])
+    assert _run_job(_job(tmp_path, "method.toy.iterations=4"))["status"] == "done"
+    after = read_metrics(rd / "metrics.csv")
+    assert {k: after[k] for k in (0, 1, 2)} == {k: whole[k] for k in (0, 1, 2)}  # exact, from the checkpoint
+    untimed = lambda row: {k: v for k, v in row.items() if not k.startswith("time/")}  # noqa: E731
+    assert untimed(after[3]) == untimed(whole[3])  # the redone iteration (only its wall time differs)
+
+
+def test_eval_refuses_a_damaged_final_checkpoint(tmp_path: Path) -> None:
+    rd = _finished(tmp_path)
+    done = read_json(rd / "train_done.json")
+    assert done["checkpoint"] == "ckpt_00000004.pt" and len(done["sha256"]) == 64
+    ckpt = rd / "checkpoints" / done["checkpoint"]
+    data = ckpt.read_bytes()
+    ckpt.write_bytes(data[: len(data) // 2])
+    with pytest.raises(IladBenchError, match="damaged"):
+        eval_cmd.main([str(rd), "--out", str(tmp_path / "re.json")])
+    assert not (tmp_path / "re.json").exists()
+
+
+def test_a_busy_run_folder_is_refused(tmp_path: Path) -> None:
+    job = _job(tmp_path, "method.toy.iterations=2")
+    lock = FileLock(str(tmp_path / ".locks" / "toy-bottle-seed0.lock"))
+    (tmp_path / ".locks").mkdir()
+    with lock:
+        with pytest.raises(IladBenchError, match="in use by another"):
+            _run_job(job)
+    assert not (tmp_path / "toy").exists()  # nothing written by the refused job
+    assert _run_job(job)["status"] == "done"
