@@ -275,13 +275,9 @@ class LeanRelocateVecEnv:
 
     # ------------------------------------------------------------------------------------------
     def _seeds(self, seed: int | list[int] | None) -> list[int | None]:
-        if seed is None:
-            return [None] * self.num_envs
-        if isinstance(seed, (list, tuple)):
-            if len(seed) != self.num_envs:
-                raise IladBenchError(f"got {len(seed)} seeds for {self.num_envs} environments")
-            return [int(s) for s in seed]
-        return [int(seed) + i for i in range(self.num_envs)]
+        from ilad_bench.tasks.vec_env import env_seeds
+
+        return env_seeds(seed, self.num_envs) or [None] * self.num_envs
 
     def reset(self, seed: int | list[int] | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Reset every environment through its own ManiSkill reset (`seed` int: env i gets

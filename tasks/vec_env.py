@@ -86,6 +86,18 @@ def _slice_tree(tree: Any, i: int) -> Any:
     return tree[i : i + 1]
 
 
+def env_seeds(seed: int | list[int] | None, num_envs: int) -> list[int] | None:
+    """Per-env reset seeds of a batch: None stays None, an int s gives s, s + 1, ..., a list is
+    checked against the batch size."""
+    if seed is None:
+        return None
+    if isinstance(seed, (list, tuple)):
+        if len(seed) != num_envs:
+            raise IladBenchError(f"got {len(seed)} seeds for {num_envs} environments")
+        return [int(s) for s in seed]
+    return [int(seed) + i for i in range(num_envs)]
+
+
 class RelocateVecEnv:
     """`ilad_bench.api.VecEnv` over the relocate task (see the module docstring)."""
 
@@ -133,13 +145,7 @@ class RelocateVecEnv:
         return None if self._env is None else self._env.unwrapped
 
     def _seeds(self, seed: int | list[int] | None) -> list[int] | None:
-        if seed is None:
-            return None
-        if isinstance(seed, (list, tuple)):
-            if len(seed) != self.num_envs:
-                raise IladBenchError(f"got {len(seed)} seeds for {self.num_envs} environments")
-            return [int(s) for s in seed]
-        return [int(seed) + i for i in range(self.num_envs)]
+        return env_seeds(seed, self.num_envs)
 
     def reset(self, seed: int | list[int] | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Reset every environment (`seed` int: env i gets seed + i; or one seed per env)."""
