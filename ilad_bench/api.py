@@ -7,10 +7,12 @@ evaluation and tables; the method owns only training and acting:
 
     spec.train(cfg, ctx)                  # trains; reports each iteration; checkpoints via ctx
     agent = spec.load_agent(cfg, state, ctx)   # rebuilds an acting policy from a checkpoint
-    action = agent.act(obs, deterministic=True)
+    action = agent.act(obs, deterministic=True)   # (B, 22) float32 torch tensor in [-1, 1]
 
 Observations are dicts of batched torch tensors, as the relocate tasks return them:
-`obs["state"]` (B, D) and `obs["object_pointcloud"]` (B, N, 3).
+`obs["state"]` (B, D) and `obs["object_pointcloud"]` (B, N, 3). Iterations count from 0;
+checkpoint n holds the state after n finished iterations (`CheckpointStore`). docs/plugins.md
+has the whole contract; `ilad-bench methods NAME` prints a method's config fields.
 """
 
 from __future__ import annotations
@@ -58,7 +60,10 @@ class DemoDataset(Protocol):
 
     def trajectories(self) -> list[dict[str, Any]]:
         """Each: {"obs": {"state": (T, D), "object_pointcloud": (T, N, 3)}, "actions": (T, A),
-        "object_id": str} as numpy arrays."""
+        "object_id": str} as float32 numpy arrays, T varying per trajectory. Observations and
+        actions have the same T rows: obs[t] is the observation in which actions[t] was taken
+        (the file keeps T + 1 observations; the one after the last action is dropped). Actions
+        are the task's normalized actions, in [-1, 1], as `VecEnv.step` takes them."""
         ...
 
 
@@ -71,18 +76,35 @@ class Logger(Protocol):
 
 
 class CheckpointStore(Protocol):
-    """Atomic checkpoints in the run folder. `latest()` is how a method resumes."""
+    """Atomic checkpoints in the run folder. `latest()` is how a method resumes.
 
-    def save(self, iteration: int, state: dict[str, Any]) -> Path: ...
+    The number is the count of FINISHED iterations: after `ctx.report(k, ...)` for iteration k
+    (counting from 0), save `save(k + 1, state)`; `save(0, ...)` is the state before any
+    iteration, and the last checkpoint is `save(cfg.iterations, ...)`. A resumed run gets
+    `(n, state)` from `latest()` and continues with iteration n; the harness keeps the metrics
+    rows of iterations < n and drops the rest (`harness.job`). Saving `save(k, ...)` after
+    iteration k therefore loses row k on resume."""
 
-    def latest(self) -> tuple[int, dict[str, Any]] | None: ...
+    def save(self, iteration: int, state: dict[str, Any]) -> Path:
+        """Save `state` (a dict; torch.save-able) as checkpoint `iteration` = iterations done."""
+        ...
+
+    def latest(self) -> tuple[int, dict[str, Any]] | None:
+        """(iterations done, state as saved) of the newest loadable checkpoint, or None for a
+        fresh run; the production store also restores the RNG states saved with it."""
+        ...
 
 
 @runtime_checkable
 class Agent(Protocol):
     """An acting policy: batched observations in, batched actions in [-1, 1] out."""
 
-    def act(self, obs: Obs, deterministic: bool = True) -> Any: ...
+    def act(self, obs: Obs, deterministic: bool = True) -> Any:
+        """(B, A) actions for a dict of (B, ...) torch tensors (on the env's device). Return a
+        float32 torch tensor (the built-ins do; any device): the harness hands it to
+        `VecEnv.step` unchanged, under `torch.no_grad()`. The suite's envs also accept a numpy
+        array; values outside [-1, 1] are clipped."""
+        ...
 
 
 @dataclasses.dataclass
@@ -99,10 +121,12 @@ class MethodContext:
     checkpoints: CheckpointStore
     run_dir: Path
     load_demos: Callable[[], DemoDataset] | None = None
-    """Present when the method's `needs_demos(cfg)` is true; builds or loads the job's demos."""
+    """Present when the method's `needs_demos(cfg)` is true (else None); loads the job's demos.
+    Outside the harness pass one to `learning.context.local_context(..., load_demos=...)`."""
     report: Callable[[int, dict[str, float], Agent], None] = lambda it, metrics, agent: None
-    """Call once per training iteration: the harness logs `metrics` and, on its schedule,
-    evaluates `agent` on training objects for the learning curves."""
+    """Call once per training iteration k = 0, 1, ... (then `checkpoints.save(k + 1, ...)`):
+    the harness logs `metrics` as row k and, on its schedule, evaluates `agent` on training
+    objects for the learning curves."""
     device: str = "cpu"
 
 
@@ -115,7 +139,9 @@ class MethodSpec:
     summary: str
     """One line for `ilad-bench methods`."""
     config_cls: type
-    """Typed dataclass; defaults are the paper's values, field docstrings are the --help."""
+    """Typed dataclass; defaults are the paper's values. Its field docstrings are what
+    `ilad-bench methods NAME` prints; profiles set fields in `[method.<name>]` sections keyed by
+    `name` (a method without one runs with these defaults), `--set method.<name>.FIELD=VALUE`."""
     train: Callable[[Any, MethodContext], None]
     """Train to completion (resuming from `ctx.checkpoints.latest()` when present)."""
     load_agent: Callable[[Any, dict[str, Any], MethodContext], Agent]

@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tasks": ("ilad_bench.commands.tasks:main", "List the relocate tasks; render a rollout."),
     "grasps": ("ilad_bench.commands.grasps:main", "Synthesize, learn and preview grasp affordances."),
     "demos": ("ilad_bench.commands.demos:main", "Generate, inspect and render demonstration datasets."),
-    "methods": ("ilad_bench.commands.methods:main", "List the method plugins."),
+    "methods": ("ilad_bench.commands.methods:main", "List the method plugins; `methods NAME`: one method's config fields."),
     "run": ("ilad_bench.commands.run:main", "Train and evaluate methods over categories and seeds."),
     "eval": ("ilad_bench.commands.eval:main", "Re-evaluate a run's checkpoint, optionally with a video."),
     "table": ("ilad_bench.commands.table:main", "Print the paper's tables from finished runs."),

@@ -15,7 +15,8 @@ from ilad_bench.cli import dispatch
 class AddConfig:
     """Add every finished run below the given folders to leaderboard/results/ (one file per
     method variant and profile; a run of the same category and seed replaces the old one), then
-    regenerate leaderboard/README.md."""
+    regenerate leaderboard/README.md. All or nothing: every results file is read and validated
+    first, and a broken one (or a broken run) leaves every file as it was."""
 
     run_dirs: tyro.conf.Positional[tuple[Path, ...]]
     """Run folders, or folders holding run folders (e.g. runs/quick)."""
@@ -36,6 +37,7 @@ class CheckConfig:
 
 def add_main(argv: list[str]) -> int:
     """`leaderboard add RUN_DIR...`."""
+    from ilad_bench import paths
     from ilad_bench.harness import leaderboard
 
     cfg = tyro.cli(AddConfig, args=argv, prog="ilad-bench leaderboard add")
@@ -44,6 +46,7 @@ def add_main(argv: list[str]) -> int:
         print(f"warning: {w}", file=sys.stderr)
     for p in written:
         print(f"updated {p}")
+    print(f"wrote {paths.leaderboard_dir() / 'README.md'}")
     return 0
 
 

@@ -4,6 +4,8 @@ each run, validated against `leaderboard/schema.json`; `leaderboard/README.md` i
 
 from __future__ import annotations
 
+import copy
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -18,20 +20,56 @@ from ilad_bench.io import atomic_write_json, atomic_write_text, hash_json, read_
 SCHEMA_VERSION = 1
 
 
+def _show(path: Path) -> str:
+    """`path` as the user would type it: relative to the working directory when below it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return str(path)
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
+def _restore_hint(path: Path) -> str:
+    return f"fix or restore it (git checkout -- {_show(path)})"
+
+
+def read_file(path: Path) -> Any:
+    """The JSON content of a leaderboard file; IladBenchError naming the file when it is missing,
+    unreadable or not valid JSON (a truncated file, say)."""
+    shown = _show(path)
+    try:
+        return read_json(path)
+    except FileNotFoundError as e:
+        raise IladBenchError(f"{shown} is missing: restore it (git checkout -- {shown})") from e
+    except json.JSONDecodeError as e:
+        raise IladBenchError(f"{shown} is not valid JSON (line {e.lineno}: {e.msg}): {_restore_hint(path)}") from e
+    except UnicodeDecodeError as e:
+        raise IladBenchError(f"{shown} is not UTF-8 text (byte {e.start}): {_restore_hint(path)}") from e
+    except OSError as e:
+        raise IladBenchError(f"{shown} cannot be read ({e.strerror or e}): {_restore_hint(path)}") from e
+
+
 def schema(root: Path | None = None) -> dict[str, Any]:
     """The results-file JSON schema."""
-    return read_json((root or paths.leaderboard_dir()) / "schema.json")
+    return read_file((root or paths.leaderboard_dir()) / "schema.json")
 
 
 def validate(data: Any, root: Path | None = None) -> None:
     """Raise IladBenchError naming the first schema violation of a results file's content."""
     import jsonschema
 
+    sch = schema(root)
     try:
-        jsonschema.validate(data, schema(root))
+        jsonschema.validate(data, sch)
     except jsonschema.ValidationError as e:
         where = "/".join(str(p) for p in e.absolute_path) or "(top level)"
-        raise IladBenchError(f"leaderboard entry invalid at {where}: {e.message}") from e
+        raise IladBenchError(_one_line(f"leaderboard entry invalid at {where}: {e.message}")) from e
+    except jsonschema.SchemaError as e:
+        path = (root or paths.leaderboard_dir()) / "schema.json"
+        raise IladBenchError(_one_line(f"{_show(path)} is not a valid JSON schema ({e.message}): {_restore_hint(path)}")) from e
 
 
 def file_for(method: str, variant: str, profile: str, root: Path | None = None) -> Path:
@@ -49,99 +87,148 @@ def settings_hash(run_dir: Path) -> str:
     try:
         config = read_json(Path(run_dir) / "config.json")
     except (OSError, ValueError) as e:
-        raise IladBenchError(f"{run_dir}: no readable config.json ({e})") from e
+        raise IladBenchError(_one_line(f"{_show(Path(run_dir) / 'config.json')} unreadable: {e}")) from e
     from ilad_bench.harness.job import settings_view
 
     try:
         view = settings_view(config)
     except (KeyError, TypeError, AttributeError) as e:
-        raise IladBenchError(f"{run_dir}: config.json lacks {e} (not a run folder of this suite?)") from e
+        raise IladBenchError(f"{_show(Path(run_dir) / 'config.json')} lacks {e} (not a run folder of this suite?)") from e
     return hash_json({k: v for k, v in view.items() if k not in ("seed", "category")})
 
 
-def _entry(r: results_mod.Result) -> dict[str, Any]:
-    res = read_json(r.run_dir / results_mod.RESULT_FILE)
+def _run_json(run_dir: Path, name: str) -> dict[str, Any]:
+    path = Path(run_dir) / name
     try:
-        prov = read_json(r.run_dir / "provenance.json")
+        data = read_json(path)
     except (OSError, ValueError) as e:
-        raise IladBenchError(f"{r.run_dir}: no readable provenance.json ({e})") from e
-    return {
-        "category": r.category,
-        "seed": r.seed,
-        "success_at_end": r.success_at_end,
-        "success_once": r.success_once,
-        **({} if r.lifted_at_end is None else {"lifted_at_end": r.lifted_at_end}),
-        "trials": int(res.get("trials", 0)),
-        "iteration": int(res.get("iteration", 0)),
-        "train_wall_s": float(res.get("train_wall_s", 0.0)),
-        "eval_wall_s": float(res.get("eval_wall_s", 0.0)),
-        "config_hash": res["config_hash"],
-        "settings_hash": settings_hash(r.run_dir),
-        "added": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "provenance": {k: prov.get(k) for k in ("git", "versions", "plugin", "machine", "assets", "demos")},
-    }
+        raise IladBenchError(_one_line(f"{_show(path)} unreadable: {e}")) from e
+    if not isinstance(data, dict):
+        raise IladBenchError(f"{_show(path)} is not a JSON object")
+    return data
+
+
+def _entry(r: results_mod.Result) -> dict[str, Any]:
+    res = _run_json(r.run_dir, results_mod.RESULT_FILE)
+    prov = _run_json(r.run_dir, "provenance.json")
+    try:
+        return {
+            "category": r.category,
+            "seed": r.seed,
+            "success_at_end": r.success_at_end,
+            "success_once": r.success_once,
+            **({} if r.lifted_at_end is None else {"lifted_at_end": r.lifted_at_end}),
+            "trials": int(res.get("trials", 0)),
+            "iteration": int(res.get("iteration", 0)),
+            "train_wall_s": float(res.get("train_wall_s", 0.0)),
+            "eval_wall_s": float(res.get("eval_wall_s", 0.0)),
+            "config_hash": res["config_hash"],
+            "settings_hash": settings_hash(r.run_dir),
+            "added": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "provenance": {k: prov.get(k) for k in ("git", "versions", "plugin", "machine", "assets", "demos")},
+        }
+    except KeyError as e:
+        raise IladBenchError(f"{_show(r.run_dir / results_mod.RESULT_FILE)} lacks {e}") from e
+    except (TypeError, ValueError) as e:
+        raise IladBenchError(_one_line(f"{_show(r.run_dir / results_mod.RESULT_FILE)}: {e}")) from e
+
+
+def _no_runs(run_roots: list[Path], skipped: list[str], shown: int = 5) -> str:
+    """The one-line error of an `add` that found nothing to add, with the reasons `table` gives."""
+    where = ", ".join(_show(rr) for rr in run_roots)
+    if not skipped:
+        return f"no finished runs below {where}: no run folders there (a run folder holds config.json or {results_mod.RESULT_FILE})"
+    more = f"; and {len(skipped) - shown} more" if len(skipped) > shown else ""
+    return _one_line(f"no finished runs below {where}: " + "; ".join(skipped[:shown]) + more)
 
 
 def add(run_roots: list[Path], root: Path | None = None, replace: bool = False) -> tuple[list[Path], list[str]]:
     """Add every finished run below `run_roots` to its results file (a run of the same category
     and seed replaces the old one); regenerate the README. Returns (files written, warnings).
 
-    A row must not mix settings: when the file already holds runs made with other settings (a
-    changed profile, say; `settings_hash`), this is an IladBenchError, unless `replace`, which
-    drops those older runs."""
+    All or nothing: every results file under `root` and every new entry is read and validated,
+    and the README rendered, before anything is written; any problem is one IladBenchError line
+    naming the file, with every file left as it was. A row must not mix settings: when the file
+    already holds runs made with other settings (a changed profile, say; `settings_hash`), this
+    is an IladBenchError, unless `replace`, which drops those older runs."""
+    root = root or paths.leaderboard_dir()
+    files = dict(load_all(root))  # refuse before writing when any results file is broken
     grouped: dict[tuple[str, str, str, str], list[results_mod.Result]] = {}
     warnings: list[str] = []
     for rr in run_roots:
+        if not Path(rr).exists():
+            raise IladBenchError(f"{_show(rr)} does not exist")
         found, skipped = results_mod.collect(rr)
         warnings += skipped
         for r in found:
             grouped.setdefault((r.method, r.variant, r.label, r.profile), []).append(r)
     if not grouped:
-        raise IladBenchError(f"no finished runs below {', '.join(map(str, run_roots))}")
-    written = []
+        raise IladBenchError(_no_runs(list(run_roots), warnings))
+    updated: dict[Path, dict[str, Any]] = {}
     for (method, variant, label, profile), rs in sorted(grouped.items()):
         path = file_for(method, variant, profile, root)
-        data = read_json(path) if path.exists() else {
+        base = updated.get(path) or files.get(path) or {
             "schema_version": SCHEMA_VERSION, "method": method, "variant": variant, "label": label,
             "profile": profile, "runs": []}
-        new = [_entry(r) for r in rs]
+        data = copy.deepcopy(base)
+        new = []
+        for r in rs:
+            e = _entry(r)
+            try:
+                validate({**{k: v for k, v in data.items() if k != "runs"}, "runs": [e]}, root)
+            except IladBenchError as err:
+                raise IladBenchError(f"{_show(r.run_dir)} cannot be added to {_show(path)}: {err}") from err
+            new.append(e)
         incoming = {e["settings_hash"] for e in new}
         if len(incoming) > 1:
             raise IladBenchError(f"the runs for {path.name} were made with {len(incoming)} different settings; add them from separate --out folders")
         stale = [e for e in data["runs"] if e.get("settings_hash") not in incoming]
         if stale and not replace:
             raise IladBenchError(
-                f"{path} holds {len(stale)} run(s) made with other settings than these (settings hash "
+                f"{_show(path)} holds {len(stale)} run(s) made with other settings than these (settings hash "
                 f"{next(iter(incoming))[:12]}, e.g. a changed profile); one row must not mix them. Rename the "
                 "old file to keep it under another name, or pass --replace to drop those runs")
         runs = {(e["category"], e["seed"]): e for e in data["runs"] if e not in stale}
         for e in new:
             runs[(e["category"], e["seed"])] = e
         data["runs"] = [runs[k] for k in sorted(runs, key=lambda k: (tables.CATEGORIES.index(k[0]) if k[0] in tables.CATEGORIES else 99, k[1]))]
-        validate(data, root)
+        try:
+            validate(data, root)
+        except IladBenchError as err:
+            raise IladBenchError(f"{_show(path)} would not be valid after this add: {err}") from err
+        updated[path] = data
+    readme = render_readme(sorted({**files, **updated}.items()))
+    for path, data in updated.items():  # nothing was written before this point
         atomic_write_json(path, data)
-        written.append(path)
-    write_readme(root)
-    return written, warnings
+    atomic_write_text(root / "README.md", readme)
+    return list(updated), warnings
 
 
 def load_all(root: Path | None = None) -> list[tuple[Path, dict[str, Any]]]:
-    """Every results file, validated (IladBenchError naming the file otherwise)."""
+    """Every results file, read and validated (a one-line IladBenchError naming the first broken
+    file otherwise: not valid JSON, or not valid against the schema)."""
     out = []
     for p in sorted(((root or paths.leaderboard_dir()) / "results").glob("*.json")):
+        data = read_file(p)
         try:
-            data = read_json(p)
             validate(data, root)
-        except (ValueError, IladBenchError) as e:
-            raise IladBenchError(f"{p}: {e}") from e
+        except IladBenchError as e:
+            raise IladBenchError(f"{_show(p)}: {e}: {_restore_hint(p)}") from e
         out.append((p, data))
     return out
 
 
 def write_readme(root: Path | None = None) -> Path:
-    """Regenerate leaderboard/README.md from the results files."""
+    """Regenerate leaderboard/README.md from the results files (all read and validated first)."""
     root = root or paths.leaderboard_dir()
-    files = load_all(root)
+    text = render_readme(load_all(root))
+    path = root / "README.md"
+    atomic_write_text(path, text)
+    return path
+
+
+def render_readme(files: list[tuple[Path, dict[str, Any]]]) -> str:
+    """The text of leaderboard/README.md for validated results files (`load_all`)."""
     lines = ["# Leaderboard", "",
              "Generated by `ilad-bench leaderboard readme` from `results/*.json` (validated against",
              "`schema.json`); add runs with `ilad-bench leaderboard add RUN_DIR...`. Success on unseen",
@@ -186,6 +273,4 @@ def write_readme(root: Path | None = None) -> Path:
         notes = sorted({d["notes"] for _, d in files if d["profile"] == prof and d.get("notes")})
         lines += [""] + [f"Note: {n}" for n in notes]
         lines.append("")
-    path = root / "README.md"
-    atomic_write_text(path, "\n".join(lines).rstrip() + "\n")
-    return path
+    return "\n".join(lines).rstrip() + "\n"

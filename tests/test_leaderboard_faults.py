@@ -1,0 +1,164 @@
+"""`leaderboard add` is all or nothing: broken results files or runs are refused with one
+IladBenchError line naming the file, before any file is written (real files in tmp_path)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from ilad_bench import paths
+from ilad_bench.errors import IladBenchError
+from ilad_bench.harness import leaderboard, results
+from ilad_bench.io import atomic_write_json, read_json
+
+
+def _write_run(root: Path, method: str, label: str, cat: str, seed: int, s_end: float) -> Path:
+    """A finished run folder as the harness writes it (config, provenance, eval_test.json)."""
+    rd = root / method / cat / f"seed{seed}"
+    atomic_write_json(rd / "config.json", {"method": method, "label": label, "category": cat, "seed": seed,
+                                           "profile": {"profile": "quick", "demos": {"num": 20}, "method": {}, "overrides": []}})
+    atomic_write_json(rd / "provenance.json", {
+        "git": {"revision": "0" * 40, "dirty": False}, "versions": {"torch": "x"}, "plugin": {"method": method},
+        "machine": {"host": "testhost", "cpus": 2}, "assets": None, "demos": None})
+    atomic_write_json(rd / "eval_test.json", {
+        "method": method, "variant": "", "label": label, "category": cat, "seed": seed, "profile": "quick",
+        "success_at_end": s_end, "success_once": s_end, "trials": 100, "iteration": 10, "train_wall_s": 60.0,
+        "eval_wall_s": 5.0, "config_hash": "a" * 64})
+    return rd
+
+
+def _truncate(path: Path) -> None:
+    text = path.read_text()
+    path.write_text(text[: len(text) // 2])
+
+
+def _snapshot(board: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(board)): p.read_bytes() for p in sorted(board.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture()
+def board(tmp_path: Path) -> Path:
+    """A leaderboard root holding two results files (rl, dapg_pc) and its README."""
+    b = tmp_path / "board"
+    b.mkdir()
+    shutil.copy(paths.leaderboard_dir() / "schema.json", b / "schema.json")
+    first = tmp_path / "first"
+    _write_run(first, "rl", "RL", "bottle", 0, 0.1)
+    _write_run(first, "dapg_pc", "DAPG+PC", "bottle", 0, 0.3)
+    leaderboard.add([first], root=b)
+    assert leaderboard.file_for("rl", "", "quick", b).exists() and (b / "README.md").exists()
+    return b
+
+
+@pytest.fixture()
+def new_runs(tmp_path: Path) -> Path:
+    root = tmp_path / "new"
+    _write_run(root, "rl", "RL", "bottle", 1, 0.2)
+    return root
+
+
+def _one_line(err: pytest.ExceptionInfo[IladBenchError]) -> str:
+    msg = str(err.value)
+    assert "\n" not in msg
+    return msg
+
+
+def test_truncated_unrelated_file_refuses_and_leaves_every_file_untouched(board: Path, new_runs: Path) -> None:
+    unrelated = leaderboard.file_for("dapg_pc", "", "quick", board)
+    _truncate(unrelated)
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.add([new_runs], root=board)
+    msg = _one_line(err)
+    assert unrelated.name in msg and "is not valid JSON (line" in msg and "git checkout --" in msg
+    assert _snapshot(board) == before  # the target rl file, the README and the broken file itself
+    assert len(read_json(leaderboard.file_for("rl", "", "quick", board))["runs"]) == 1
+
+
+def test_schema_invalid_unrelated_file_refuses_before_writing(board: Path, new_runs: Path) -> None:
+    unrelated = leaderboard.file_for("dapg_pc", "", "quick", board)
+    data = read_json(unrelated)
+    data["runs"][0]["success_at_end"] = 2.0
+    atomic_write_json(unrelated, data)
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.add([new_runs], root=board)
+    msg = _one_line(err)
+    assert unrelated.name in msg and "success_at_end" in msg and "git checkout --" in msg
+    assert _snapshot(board) == before
+
+
+def test_truncated_target_file_is_one_line_naming_it(board: Path, new_runs: Path) -> None:
+    target = leaderboard.file_for("rl", "", "quick", board)
+    _truncate(target)
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.add([new_runs], root=board)
+    msg = _one_line(err)
+    assert target.name in msg and "is not valid JSON (line" in msg
+    assert _snapshot(board) == before
+    # check and readme report the same line
+    with pytest.raises(IladBenchError, match="is not valid JSON"):
+        leaderboard.load_all(board)
+    with pytest.raises(IladBenchError, match="is not valid JSON"):
+        leaderboard.write_readme(board)
+    assert _snapshot(board) == before
+
+
+def test_truncated_eval_test_json_gives_the_reason_table_gives(board: Path, tmp_path: Path) -> None:
+    run = _write_run(tmp_path / "broken", "rl", "RL", "bottle", 2, 0.5)
+    _truncate(run / "eval_test.json")
+    _, skipped = results.collect(tmp_path / "broken")  # what `ilad-bench table` prints
+    assert len(skipped) == 1
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.add([tmp_path / "broken"], root=board)
+    msg = _one_line(err)
+    assert msg.startswith("no finished runs below ")
+    assert skipped[0] in msg and "corrupt eval_test.json" in msg and str(run) in msg
+    assert _snapshot(board) == before
+
+
+def test_no_run_folders_and_missing_root(board: Path, tmp_path: Path) -> None:
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(IladBenchError, match="no run folders there"):
+        leaderboard.add([tmp_path / "empty"], root=board)
+    with pytest.raises(IladBenchError, match="does not exist"):
+        leaderboard.add([tmp_path / "nowhere"], root=board)
+
+
+def test_broken_run_among_good_ones_writes_nothing(board: Path, tmp_path: Path) -> None:
+    """A later row's bad run (unreadable provenance) must not leave earlier rows written."""
+    root = tmp_path / "mixed"
+    _write_run(root, "dapg_pc", "DAPG+PC", "bottle", 1, 0.4)  # sorts first
+    bad = _write_run(root, "rl", "RL", "bottle", 1, 0.2)
+    _truncate(bad / "provenance.json")
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.add([root], root=board)
+    msg = _one_line(err)
+    assert "rl/bottle/seed1/provenance.json unreadable" in msg
+    assert _snapshot(board) == before
+
+
+def test_mixed_settings_in_a_later_row_writes_nothing(board: Path, tmp_path: Path) -> None:
+    root = tmp_path / "changed"
+    _write_run(root, "dapg_pc", "DAPG+PC", "bottle", 1, 0.4)  # fine on its own
+    rd = _write_run(root, "rl", "RL", "bottle", 1, 0.2)
+    cfg = read_json(rd / "config.json")
+    atomic_write_json(rd / "config.json", {**cfg, "profile": {**cfg["profile"], "method": {"rl": {"init_log_std": -1.0}}}})
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError, match="other settings.*--replace"):
+        leaderboard.add([root], root=board)
+    assert _snapshot(board) == before
+
+
+def test_good_add_writes_targets_and_readme(board: Path, new_runs: Path) -> None:
+    written, warnings = leaderboard.add([new_runs], root=board)
+    target = leaderboard.file_for("rl", "", "quick", board)
+    assert written == [target] and not warnings
+    assert [e["seed"] for e in read_json(target)["runs"]] == [0, 1]
+    assert "| RL | 0.15 ± 0.05 (n=2) |" in (board / "README.md").read_text()
+    assert not [p for p in board.rglob("*.tmp*")]  # no temporary files left behind
