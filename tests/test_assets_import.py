@@ -202,3 +202,169 @@ def test_cli_build_reports_and_counts(cache: Path, capsys: pytest.CaptureFixture
     assert "0 (re)built, 1 from cache" in capsys.readouterr().out
     with pytest.raises(IladBenchError, match="known categories:"):
         assets_cli.main(["build", "--category", "teapot"])
+
+
+# --------------------------------------------------------------------------------------------
+# import checks (issue 13): size/mass range, up axis, re-import, paths, nothing left behind
+
+
+def _box(path: Path, extents: list[float]) -> Path:
+    trimesh.creation.box(extents).export(path)
+    return path
+
+
+def _nothing_written(cache: Path) -> None:
+    assert not cache.exists(), f"a refused import wrote {sorted(str(p.relative_to(cache)) for p in cache.rglob('*'))}"
+
+
+def test_category_range_from_the_spec() -> None:
+    from ilad_bench.assets.importing import MIN_FILL, category_range
+
+    r = category_range("can")  # height 0.08-0.16, radius 0.025-0.045, density 350
+    assert r.largest_extent == pytest.approx((0.08, 0.16))
+    assert r.mass == pytest.approx((350 * MIN_FILL * 0.08 * 0.05 * 0.05, 350 * 0.16 * 0.09 * 0.09))
+    cam = category_range("camera")  # width 0.09-0.14, height 0.055-0.09, depth 0.03-0.05
+    assert cam.largest_extent == pytest.approx((0.09, 0.14))
+    assert cam.mass == pytest.approx((550 * MIN_FILL * 0.09 * 0.055 * 0.03, 550 * 0.14 * 0.09 * 0.05))
+
+
+def test_huge_cube_is_refused_and_nothing_is_written(cache: Path, tmp_path: Path) -> None:
+    f = _box(tmp_path / "huge.obj", [5000.0, 5000.0, 5000.0])
+    # units guessed as mm -> a 5 m, 43,750 kg can
+    with pytest.raises(IladBenchError, match=r"^can-huge: largest extent 5 m is 31.2x above the can range 0.08-0.16 m; "
+                                             r"mass 43,750 kg is 96,45.x above the can range 0.007-0.454 kg "
+                                             r"\(assets/categories.toml\), more than a factor of 2 outside; "
+                                             r"check the units: --scale 2.4e-05 makes .*--force") as e:
+        import_mesh(f, "can")
+    assert "\n" not in str(e.value)
+    with pytest.raises(IladBenchError, match=r"largest extent 5,000 m is 31,250x above .*mass 4.38e\+13 kg .*--scale 2.4e-05"):
+        import_mesh(f, "can", scale=1.0)  # 5 km
+    _nothing_written(cache)
+    res = import_mesh(f, "can", scale=1e-4, force=True)  # 0.5 m: still far out, imported because forced
+    assert any("imported anyway (--force)" in w for w in res.warnings)
+    assert res.asset.extents.max() == pytest.approx(0.5, rel=1e-3)
+    assert json.loads((cache / "imported.json").read_text())["can-huge"]["warnings"] == list(res.warnings[:2])
+
+
+def test_tiny_duck_in_inches_is_refused_and_near_misses_warn(cache: Path, tmp_path: Path) -> None:
+    # a y-up, duck-sized glTF in inches: guessed as inches -> 4.2 cm, below a camera's 9-14 cm
+    duck = _box(tmp_path / "duck.glb", [1.65, 1.6, 1.0])
+    with pytest.raises(IladBenchError, match=r"^camera-duck: largest extent 0.0419 m is 2.15x below the camera range "
+                                             r"0.09-0.14 m .*--scale 0.0727 makes its largest extent 0.12 m"):
+        import_mesh(duck, "camera")
+    tiny = _box(tmp_path / "tiny.stl", [0.02, 0.02, 0.02])
+    with pytest.raises(IladBenchError, match=r"camera-tiny: largest extent 0.02 m is 4.5x below"):
+        import_mesh(tiny, "camera", scale=1.0)
+    _nothing_written(cache)
+    # within a factor of 2: imported with a warning
+    small = _box(tmp_path / "small.stl", [0.07, 0.04, 0.05])
+    res = import_mesh(small, "camera", scale=1.0)
+    assert res.warnings == ("warning: camera-small: largest extent 0.07 m is 1.29x below the camera range 0.09-0.14 m "
+                            "(assets/categories.toml); check --scale and --category",)
+    assert res.scale_note.endswith(res.warnings[0])
+    # size in range, mass not: a solid 16 cm block is no can
+    block = _box(tmp_path / "block.stl", [0.16, 0.16, 0.16])
+    with pytest.raises(IladBenchError, match=r"can-block: mass 1.43 kg is 3.16x above the can range 0.007-0.454 kg .*"
+                                             r"check the mesh .*--force"):
+        import_mesh(block, "can", scale=1.0)
+
+
+def test_up_axis_detection(cache: Path, tmp_path: Path) -> None:
+    yup = [0.07, 0.22, 0.06]  # a bottle lying along y (as a y-up file stores an upright one)
+    res = import_mesh(_box(tmp_path / "ybottle.glb", yup), "bottle")  # glTF: y-up by spec
+    assert res.up == "y" and res.asset.extents[2] == pytest.approx(0.22, rel=1e-3)
+    assert any(w.startswith("warning: up axis y (rotated to z-up): .glb files are y-up by the glTF spec") for w in res.warnings)
+    res = import_mesh(_box(tmp_path / "ybottle2.obj", yup), "bottle")  # OBJ: proportions say y-up
+    assert res.up == "y" and res.asset.extents[2] == pytest.approx(0.22, rel=1e-3)
+    assert any("up axis y (rotated to z-up): .obj files are often y-up" in w for w in res.warnings)
+    # z-up OBJ / STL of the same bottle: left alone, no warning
+    for name in ("zbottle.obj", "zbottle1.stl"):
+        res = import_mesh(_box(tmp_path / name, [0.07, 0.06, 0.22]), "bottle")
+        assert res.up == "z" and res.warnings == () and res.asset.extents[2] == pytest.approx(0.22, rel=1e-3)
+    # a GLB written z-up against the spec: its proportions keep it z-up (with a warning)
+    res = import_mesh(_box(tmp_path / "zbottle3.glb", [0.07, 0.06, 0.22]), "bottle")
+    assert res.up == "z" and any("up axis kept z although .glb files are y-up" in w for w in res.warnings)
+    # --up given: no detection; a y-up file read z-up lies down and says so
+    res = import_mesh(tmp_path / "ybottle.glb", "bottle", name="forced-z", up="z")
+    assert res.up == "z" and res.asset.extents[2] == pytest.approx(0.06, rel=1e-3)
+    assert res.warnings == ("warning: this bottle is not standing (height 0.060 m < width 0.220 m); check --up",)
+    # a cube gives no hint: OBJ stays z-up
+    assert import_mesh(_box(tmp_path / "cube.obj", [0.1, 0.1, 0.1]), "can").up == "z"
+    with pytest.raises(IladBenchError, match="unknown up axis 'w'"):
+        import_mesh(tmp_path / "cube.obj", "can", name="other", up="w")
+
+
+def test_reimport_needs_replace(cache: Path, tmp_path: Path) -> None:
+    f = _box(tmp_path / "tin.stl", [0.07, 0.07, 0.12])
+    first = import_mesh(f, "can")
+    assert not first.replaced
+    with pytest.raises(IladBenchError, match=r"^object can-tin already exists \(import of .*tin.stl, split train\); "
+                                             r"pass --replace to replace it, or --name to import under another name$"):
+        import_mesh(_box(tmp_path / "other.stl", [0.06, 0.06, 0.1]), "can", name="tin")
+    assert assets.load_objects("can", object_ids=["can-tin"])[0].extents[2] == pytest.approx(0.12, rel=1e-3), "kept"
+    res = import_mesh(tmp_path / "other.stl", "can", name="tin", split="test", replace=True)
+    assert res.replaced and res.asset.extents[2] == pytest.approx(0.1, rel=1e-3)
+    assert assets.object_ids("can", "all", "import") == ["can-tin"]
+    assert assets.load_objects("can", object_ids=["can-tin"])[0].split == "test"
+
+
+def test_bad_paths_and_scales_leave_nothing(cache: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    folder = tmp_path / "meshes.obj"
+    folder.mkdir()
+    with pytest.raises(IladBenchError, match=r"mesh file .*meshes.obj is a directory"):
+        import_mesh(folder, "can")
+    with pytest.raises(IladBenchError, match=r"mesh file .*missing.obj does not exist"):
+        import_mesh(tmp_path / "missing.obj", "can")
+    f = _box(tmp_path / "tin.stl", [0.07, 0.07, 0.12])
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(IladBenchError, match=r"--scale must be a positive number \(metres per file unit\)"):
+            import_mesh(f, "can", scale=bad)
+    _nothing_written(cache)
+    # a build that fails after the checks removes what it wrote
+    from ilad_bench.assets import importing
+
+    def boom(recipe: object) -> None:
+        (importing.object_dir("can", "can-tin") / "visual.obj").parent.mkdir(parents=True, exist_ok=True)
+        (importing.object_dir("can", "can-tin") / ".lock").write_text("")
+        raise IladBenchError("CoACD crashed")
+
+    monkeypatch.setattr(importing, "build_object", boom)
+    with pytest.raises(IladBenchError, match="CoACD crashed"):
+        import_mesh(f, "can")
+    _nothing_written(cache)
+
+
+def test_cli_import_checks(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = _box(tmp_path / "big.stl", [0.5, 0.5, 0.5])
+    with pytest.raises(IladBenchError, match=r"can-big: largest extent 0.5 m is 3.12x above .*--force"):
+        assets_cli.main(["import-mesh", str(f), "--category", "can", "--scale", "1"])
+    with pytest.raises(IladBenchError, match="--scale must be a positive number"):
+        assets_cli.main(["import-mesh", str(f), "--category", "can", "--scale", "0"])
+    _nothing_written(cache)
+    assert assets_cli.main(["import-mesh", str(f), "--category", "can", "--scale", "1", "--force"]) == 0
+    out = capsys.readouterr().out
+    assert "imported anyway (--force)" in out and "imported can-big (train, up z)" in out
+    with pytest.raises(IladBenchError, match="object can-big already exists"):
+        assets_cli.main(["import-mesh", str(f), "--category", "can", "--scale", "0.3"])
+    g = _box(tmp_path / "big.glb", [0.07, 0.12, 0.07])
+    assert assets_cli.main(["import-mesh", str(g), "--category", "can", "--replace", "--up", "y"]) == 0
+    out = capsys.readouterr().out
+    assert "replaced can-big (train, up y)" in out and "warning" not in out
+
+
+def test_shapenet_reimport_is_a_noop_and_changes_need_replace(cache: Path, tmp_path: Path) -> None:
+    root = tmp_path / "ShapeNetCore.v2"
+    _fake_shapenet(root, "02946921", 1)  # can
+    ok, failures = import_shapenet(root, ["can"])
+    assert not failures and len(ok) == 1
+    (oid,) = ok
+    ok2, failures = import_shapenet(root, ["can"])  # same models again: fine
+    assert not failures and list(ok2) == [oid]
+    model = next(root.rglob("model_normalized.obj"))
+    trimesh.creation.cylinder(radius=0.25, height=0.9, sections=24).apply_transform(
+        trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0])).export(model)
+    ok3, failures = import_shapenet(root, ["can"])
+    assert not ok3 and "already exists" in failures[oid] and "--replace" in failures[oid]
+    assert len(list((cache / "sources").iterdir())) == 1, "no copy of the refused model kept"
+    ok4, failures = import_shapenet(root, ["can"], replace=True)
+    assert not failures and list(ok4) == [oid]

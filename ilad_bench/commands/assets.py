@@ -75,7 +75,9 @@ class Preview:
 @dataclasses.dataclass
 class ImportMesh:
     """Import an OBJ/STL/PLY/GLB mesh as an object: parts merged, holes repaired (or the mesh
-    remeshed), put upright with its base at z = 0, units guessed when --scale is absent."""
+    remeshed), put upright with its base at z = 0, units guessed when --scale is absent. Refused
+    (nothing written) when its size or mass is more than 2x outside the category's range in
+    assets/categories.toml (a warning within 2x), or when the object already exists."""
 
     file: Annotated[str, tyro.conf.Positional]
     """Mesh file."""
@@ -84,11 +86,15 @@ class ImportMesh:
     name: str | None = None
     """Object name (id becomes CATEGORY-NAME; default: the file name)."""
     scale: float | None = None
-    """Metres per file unit (default: guessed from the size and the category, and reported)."""
-    up: Literal["z", "y", "x", "-z", "-y", "-x"] = "z"
-    """The file's up axis."""
+    """Metres per file unit, > 0 (default: guessed from the size and the category, and reported)."""
+    up: Literal["auto", "z", "y", "x", "-z", "-y", "-x"] = "auto"
+    """The file's up axis. auto: z, but glTF/GLB (y-up by spec) is read y-up unless its proportions clearly say z-up, and OBJ is read y-up when its proportions clearly say so (compared with the category's height/width); a rotation is warned."""
     split: Literal["train", "test", "extra"] = "train"
     """Split to add the object to."""
+    force: bool = False
+    """Import even when the size or mass is more than 2x outside the category's range."""
+    replace: bool = False
+    """Replace an object of the same id imported before (otherwise an error)."""
 
 
 @dataclasses.dataclass
@@ -102,6 +108,8 @@ class ImportShapenet:
     """Categories to import (default: all five)."""
     workers: int = 2
     """Parallel worker processes."""
+    replace: bool = False
+    """Replace models registered before with another input (file, split or source); without it they are failures. Re-importing the same models is a no-op."""
 
 
 def _categories(cats: tuple[str, ...]) -> list[str]:
@@ -173,11 +181,12 @@ def run_import_mesh(cfg: ImportMesh) -> int:
     """Import one mesh and report what was done."""
     from ilad_bench.assets.importing import import_mesh
 
-    res = import_mesh(cfg.file, cfg.category, name=cfg.name, scale=cfg.scale, up=cfg.up, split=cfg.split)
+    res = import_mesh(cfg.file, cfg.category, name=cfg.name, scale=cfg.scale, up=cfg.up, split=cfg.split,
+                      force=cfg.force, replace=cfg.replace)
     a = res.asset
     print(res.scale_note)
-    print(f"imported {a.object_id} ({a.split}): {res.watertight_method}; extents {[round(float(v), 4) for v in a.extents]} m, "
-          f"mass {a.mass_kg:.3f} kg, {a.n_hulls} hulls -> {a.object_dir}")
+    print(f"{'replaced' if res.replaced else 'imported'} {a.object_id} ({a.split}, up {res.up}): {res.watertight_method}; "
+          f"extents {[round(float(v), 4) for v in a.extents]} m, mass {a.mass_kg:.3f} kg, {a.n_hulls} hulls -> {a.object_dir}")
     return 0
 
 
@@ -185,7 +194,8 @@ def run_import_shapenet(cfg: ImportShapenet) -> int:
     """Import ShapeNet models; exit 1 if some failed."""
     from ilad_bench.assets.importing import import_shapenet
 
-    assets, failures = import_shapenet(cfg.root, _categories(cfg.category), workers=cfg.workers, progress=True)
+    assets, failures = import_shapenet(cfg.root, _categories(cfg.category), workers=cfg.workers, progress=True,
+                                       replace=cfg.replace)
     print(f"imported {len(assets)} ShapeNet objects ({len(failures)} failed)")
     for oid, msg in sorted(failures.items()):
         print(f"FAILED {oid}: {msg}", file=sys.stderr)
