@@ -404,6 +404,13 @@ class LeanRelocateVecEnv:
         """Current observations (e.g. after `set_state`)."""
         return _stack(self._each("get_obs"))
 
+    def render(self) -> Any:
+        """Frames of the envs' render cameras (B, H, W, 3), after syncing the lean steps (make the
+        env with `render_mode="rgb_array"`; in-process envs only)."""
+        if self._shards:
+            raise IladBenchError("render() needs the envs in this process (workers=1)")
+        return torch.cat([torch.as_tensor(f) for f in self._each("render")])
+
     def keypoints(self) -> torch.Tensor:
         """(B, K, 3) world positions of the hand keypoints."""
         return torch.cat(self._each("hand_keypoints"))

@@ -35,7 +35,7 @@ def test_smoke_sweep_two_methods_two_seeds_then_table(tmp_path: Path, capsys: py
     _need_real_stack(methods)
     args = ["--method", *methods, "--category", "bottle", "--seeds", "2", "--profile", "smoke", "--out", str(tmp_path)]
     assert run_cmd.main(args) == 0
-    folders = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
+    folders = sorted(p.name for p in tmp_path.iterdir() if p.is_dir() and not p.name.startswith("."))  # .locks: the run folders' locks
     assert len(folders) == 2 and folders[0].startswith("ilad") and folders[1] == "rl"
     for folder in folders:
         for seed in (0, 1):

@@ -2,8 +2,10 @@
 
 Run folder (docs/architecture.md, "Harness"): `<out>/<method>[-<variant>]/<category>/seed<k>/`
 with `config.json` (resolved), `command.txt`, `provenance.json`, `metrics.csv` +
-`metrics.parquet`, `tb/`, `checkpoints/`, `train_done.json` (training returned) and
-`eval_test.json`, the final result, written last and atomically: its presence means done.
+`metrics.parquet`, `tb/`, `checkpoints/`, `train_done.json` (training returned; it pins the
+final checkpoint by SHA-256) and `eval_test.json`, the final result, written last and
+atomically: its presence means done. `<out>/.locks/` holds one lock per run folder while a job
+runs in it.
 A job run again resumes where it stopped: finished jobs are skipped, an unfinished one restarts
 the method from its newest checkpoint, a trained one goes straight to the final evaluation.
 """
