@@ -39,6 +39,7 @@ import numpy as np
 import torch
 
 from ilad_bench.errors import IladBenchError
+from ilad_bench.tasks.vec_env import _env_kwargs, _make_single, _slice_tree, _stack_trees, env_id_for, env_seeds
 
 
 # ----------------------------------------------------------------------------------------------
@@ -78,15 +79,14 @@ class ControllerGroup:
 def controller_groups(u: Any) -> tuple[list[ControllerGroup], list[list[Any]]]:
     """The PD joint controllers of env `u`'s control mode (physx_cpu) and each one's PhysX joints.
     Raises if the mode uses a controller a lean step cannot reproduce."""
-    from mani_skill.agents.controllers.base_controller import CombinedController
     from mani_skill.agents.controllers.pd_joint_pos import PDJointPosController
+
+    from ilad_bench.tasks.relocate import controller_parts
 
     if u.gpu_sim_enabled:
         raise IladBenchError("lean stepping needs a physx_cpu env; the GPU batch steps through ManiSkill")
-    ctrl = u.agent.controller
-    parts = list(ctrl.controllers.items()) if isinstance(ctrl, CombinedController) else [(None, ctrl)]
     groups, joints, start = [], [], 0
-    for uid, c in parts:
+    for uid, c in controller_parts(u.agent.controller).items():
         cfg = getattr(c, "config", None)
         if not isinstance(c, PDJointPosController) or cfg.use_target or cfg.interpolate or not cfg.normalize_action:
             raise IladBenchError(f"lean stepping drives normalized PD joint controllers without targets or interpolation; got {c!r}")
@@ -133,24 +133,14 @@ def drive_targets(g: ControllerGroup, scaled: np.ndarray, qpos: np.ndarray, comm
 
 def controller_commands(u: Any, groups: list[ControllerGroup]) -> dict[str, np.ndarray]:
     """The filtered groups' last commands, read from env `u`'s controllers (one env)."""
-    ctrl = u.agent.controller
-    subs = getattr(ctrl, "controllers", None) or {None: ctrl}
+    from ilad_bench.tasks.relocate import controller_parts
+
+    subs = controller_parts(u.agent.controller)
     return {g.uid: subs[g.uid]._command[0].cpu().numpy().astype(np.float32) for g in groups if g.filtered}
 
 
 # ----------------------------------------------------------------------------------------------
-def _stack(trees: list[Any]) -> Any:
-    """Concatenate per-env (1, ...) tensors (or scalars) of nested dicts along the batch."""
-    if isinstance(trees[0], dict):
-        return {k: _stack([t[k] for t in trees]) for k in trees[0]}
-    ts = [torch.as_tensor(t) for t in trees]
-    return torch.cat([t if t.dim() > 0 else t.reshape(1) for t in ts], dim=0)
 
-
-def _rows(tree: Any, idx: list[int]) -> Any:
-    if isinstance(tree, dict):
-        return {k: _rows(v, idx) for k, v in tree.items()}
-    return tree[idx]
 
 
 class _Scene:
@@ -204,9 +194,10 @@ class _Scene:
         step counter), so that `get_state_dict` and `env.step` can follow lean steps."""
         if not self.unsynced:
             return
+        from ilad_bench.tasks.relocate import controller_parts
+
         u = self.u
-        ctrl = u.agent.controller
-        subs = getattr(ctrl, "controllers", None) or {None: ctrl}
+        subs = controller_parts(u.agent.controller)
         for uid, cmd in self.commands.items():
             subs[uid]._command = torch.from_numpy(cmd.copy())[None]
         u._elapsed_steps += self.unsynced
@@ -220,8 +211,6 @@ class LeanRelocateVecEnv:
 
     def __init__(self, category: str, num_envs: int = 1, *, split: str = "train", object_ids: list[str] | None = None,
                  obs_mode: str = "state", seed: int = 0, workers: int = 1, **env_kwargs: Any) -> None:
-        from ilad_bench.tasks.vec_env import _env_kwargs, _make_single, env_id_for
-
         if num_envs < 1:
             raise IladBenchError(f"num_envs must be >= 1 (got {num_envs})")
         if workers < 1:
@@ -256,7 +245,6 @@ class LeanRelocateVecEnv:
             self.max_episode_steps, self.single_action_dim = meta[0]
         self._consts: tuple[torch.Tensor, ...] | None = None
         self._t = np.zeros(self.num_envs, dtype=np.int64)
-        self._done = np.zeros(self.num_envs, dtype=bool)
 
     @property
     def physics_time_s(self) -> float:
@@ -275,8 +263,6 @@ class LeanRelocateVecEnv:
 
     # ------------------------------------------------------------------------------------------
     def _seeds(self, seed: int | list[int] | None) -> list[int | None]:
-        from ilad_bench.tasks.vec_env import env_seeds
-
         return env_seeds(seed, self.num_envs) or [None] * self.num_envs
 
     def reset(self, seed: int | list[int] | None = None, options: dict | None = None) -> tuple[dict, dict]:
@@ -285,13 +271,12 @@ class LeanRelocateVecEnv:
         seeds = self._seeds(seed)
         t0 = time.perf_counter()
         self._t[:] = 0
-        self._done[:] = False
         if self._shards:
             for s in self._shards:
                 s.send(("reset", [seeds[i] for i in s.rows], options))
             out = [s.recv() for s in self._shards]
             self.env_time_s += time.perf_counter() - t0
-            return _stack([o[0] for o in out]), _stack([o[1] for o in out])
+            return _stack_trees([o[0] for o in out]), _stack_trees([o[1] for o in out])
         obs, infos = [], []
         self._consts = None
         for s, sd in zip(self._scenes, seeds):
@@ -301,7 +286,7 @@ class LeanRelocateVecEnv:
             obs.append(o)
             infos.append({k: v for k, v in i.items() if k != "reconfigure"})
         self.env_time_s += time.perf_counter() - t0
-        return _stack(obs), _stack(infos)
+        return _stack_trees(obs), _stack_trees(infos)
 
     def step(self, action: Any) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor, dict]:
         """Step all environments with (B, A) actions in [-1, 1] (clipped like `env.step`)."""
@@ -313,7 +298,7 @@ class LeanRelocateVecEnv:
                 s.send(("step", a[s.rows]))
             out = [s.recv() for s in self._shards]
             self.env_time_s += time.perf_counter() - t0
-            return tuple(_stack([o[j] for o in out]) if j in (0, 4) else torch.cat([o[j] for o in out]) for j in range(5))
+            return tuple(_stack_trees([o[j] for o in out]) if j in (0, 4) else torch.cat([o[j] for o in out]) for j in range(5))
         result = self._step_local(a)
         self.env_time_s += time.perf_counter() - t0
         return result
@@ -382,7 +367,7 @@ class LeanRelocateVecEnv:
 
     def get_state(self) -> dict:
         """Batched snapshot of every environment (as `RelocateVecEnv.get_state`)."""
-        return _stack(self._each("get_state_dict"))
+        return _stack_trees(self._each("get_state_dict"))
 
     def set_state(self, state: dict, env_idx: list[int] | torch.Tensor | None = None) -> None:
         """Restore a snapshot from `get_state` (all environments, or those in `env_idx`)."""
@@ -390,19 +375,19 @@ class LeanRelocateVecEnv:
         if self._shards:
             for s in self._shards:
                 mine = [(row, i) for row, i in enumerate(idx) if i in s.rows]
-                s.send(("set_state", [(s.rows.index(i), _rows(state, [row])) for row, i in mine]))
+                s.send(("set_state", [(s.rows.index(i), _slice_tree(state, row)) for row, i in mine]))
             for s in self._shards:
                 s.recv()
             return
         self._consts = None
         for row, i in enumerate(idx):
             self._scenes[i].sync()
-            self._scenes[i].u.set_state_dict(_rows(state, [row]))
+            self._scenes[i].u.set_state_dict(_slice_tree(state, row))
             self._scenes[i].episode()
 
     def get_obs(self) -> dict:
         """Current observations (e.g. after `set_state`)."""
-        return _stack(self._each("get_obs"))
+        return _stack_trees(self._each("get_obs"))
 
     def render(self) -> Any:
         """Frames of the envs' render cameras (B, H, W, 3), after syncing the lean steps (make the
@@ -465,7 +450,6 @@ class _ShardClient:
         ctx = mp.get_context("spawn")
         self.rows = rows
         self.conn, child = ctx.Pipe()
-        os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
         self.proc = ctx.Process(target=_shard_main, args=(child, category, num_envs, kwargs, os.getpid()), daemon=True)
         self.proc.start()
         child.close()

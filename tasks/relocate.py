@@ -399,7 +399,7 @@ class ILADRelocateEnv(BaseEnv):
     def centre_of_mass(self, raw_pose: torch.Tensor) -> torch.Tensor:
         """(N, 3) world centre of mass of the episode's object at actor poses `raw_pose` (N, 7)
         (N = B, or any N of poses of a single-env object, e.g. a planner's candidates)."""
-        return object_pose_from(raw_pose, self._com_all[self.asset_idx].to(raw_pose.device))[:, :3]
+        return com_position(raw_pose, self._com_all[self.asset_idx].to(raw_pose.device))
 
     def object_position(self) -> torch.Tensor:
         """(B, 3) world position of the object's centre of mass."""
@@ -518,9 +518,7 @@ class ILADRelocateEnv(BaseEnv):
 
     def _set_controller_state(self, saved: dict, env_idx: torch.Tensor | None) -> None:
         """Restore the controllers' state (all environments, or the rows `env_idx`)."""
-        ctrl = self.agent.controller
-        subs = getattr(ctrl, "controllers", None) or {None: ctrl}
-        for uid, c in subs.items():
+        for uid, c in controller_parts(self.agent.controller).items():
             part = saved.get(uid, {}) if uid is not None else saved
             if not part:
                 continue
@@ -538,10 +536,22 @@ class ILADRelocateEnv(BaseEnv):
 # ----------------------------------------------------------------------------------------------
 # The task's quantities as pure functions of poses, batched over environments: the env's own
 # evaluate / observation / reward and the lean batched step (`tasks.lean`) both compute them here.
+def controller_parts(controller: Any) -> dict[str | None, Any]:
+    """The per-group controllers of an agent's controller ({uid: controller} of a combined one;
+    {None: controller} when it is a single one)."""
+    return getattr(controller, "controllers", None) or {None: controller}
+
+
+def com_position(raw_pose: torch.Tensor, com: torch.Tensor) -> torch.Tensor:
+    """(N, 3) world centre of mass of objects at actor poses `raw_pose` (N, 7) whose centre of
+    mass lies at `com` (N, 3 or 1, 3) in the object frame."""
+    return raw_pose[:, :3] + quat_rotate(raw_pose[:, 3:7], com.expand(len(raw_pose), 3))
+
+
 def object_pose_from(raw_pose: torch.Tensor, com: torch.Tensor) -> torch.Tensor:
-    """(N, 7) [centre of mass, quaternion wxyz] of objects at actor poses `raw_pose` (N, 7) whose
-    centre of mass lies at `com` (N, 3 or 1, 3) in the object frame."""
-    return torch.cat([raw_pose[:, :3] + quat_rotate(raw_pose[:, 3:7], com.expand(len(raw_pose), 3)), raw_pose[:, 3:7]], dim=1)
+    """(N, 7) [centre of mass, quaternion wxyz] of objects at actor poses `raw_pose` (N, 7) (see
+    `com_position`)."""
+    return torch.cat([com_position(raw_pose, com), raw_pose[:, 3:7]], dim=1)
 
 
 def cpu_hand_touches(px: Any, obj_entity: Any, hand_entities: set) -> bool:

@@ -75,9 +75,12 @@ def _to_tensor_tree(x: Any) -> Any:
 
 
 def _stack_trees(trees: list[Any]) -> Any:
+    """Concatenate per-env (1, ...) arrays or tensors (scalars: one row each) of nested dicts
+    along the batch."""
     if isinstance(trees[0], dict):
         return {k: _stack_trees([t[k] for t in trees]) for k in trees[0]}
-    return torch.cat([torch.as_tensor(np.asarray(t)) if not isinstance(t, torch.Tensor) else t for t in trees], dim=0)
+    ts = [t if isinstance(t, torch.Tensor) else torch.as_tensor(np.asarray(t)) for t in trees]
+    return torch.cat([t if t.dim() > 0 else t.reshape(1) for t in ts], dim=0)
 
 
 def _slice_tree(tree: Any, i: int) -> Any:

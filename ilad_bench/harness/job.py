@@ -443,7 +443,8 @@ def _run_job(job: Job) -> dict[str, Any]:
     nothing behind): a second `run` on a busy folder is refused, not run twice."""
     from filelock import Timeout
 
-    _, _, _, run_dir = job.resolve()
+    resolved = job.resolve()
+    run_dir = resolved[3]
     rel = run_dir.relative_to(Path(job.out)) if run_dir.is_relative_to(Path(job.out)) else Path(run_dir.name)
     lock = _lock(Path(job.out) / ".locks" / ("-".join(rel.parts) + ".lock"))
     try:
@@ -452,13 +453,13 @@ def _run_job(job: Job) -> dict[str, Any]:
         raise IladBenchError(f"{run_dir} is in use by another `ilad-bench run` (lock {lock.lock_file}); "
                              "wait for it to finish, or use another --out") from None
     try:
-        return _run_job_locked(job)
+        return _run_job_locked(job, resolved)
     finally:
         lock.release()
 
 
 def _unreadable_config(run_dir: Path, config: dict[str, Any], config_hash: str) -> None:
-    """config.json of `run_dir` cannot be read: rebuild it when the folder provably holds this
+    """config.json of `run_dir` is unreadable or missing: rebuild it when the folder provably holds this
     configuration's run (a finished result carrying the same hash), refuse otherwise."""
     try:
         res = read_json(run_dir / RESULT_FILE)
@@ -467,12 +468,12 @@ def _unreadable_config(run_dir: Path, config: dict[str, Any], config_hash: str) 
     if isinstance(res, dict) and res.get("config_hash") == config_hash:
         atomic_write_json(run_dir / "config.json", {**config, "config_hash": config_hash})
         return
-    raise IladBenchError(f"{run_dir / 'config.json'} is unreadable, so nothing says which configuration this folder's "
+    raise IladBenchError(f"{run_dir / 'config.json'} is unreadable or missing, so nothing says which configuration this folder's "
                          "run has; delete the folder to restart it, or use another --out")
 
 
-def _run_job_locked(job: Job) -> dict[str, Any]:
-    spec, cfg, variant, run_dir = job.resolve()
+def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> dict[str, Any]:
+    spec, cfg, variant, run_dir = resolved
     summary = {"job": job.name, "run_dir": str(run_dir)}
     prof = job.profile
     h = prof["harness"]
@@ -527,7 +528,7 @@ def _run_job_locked(job: Job) -> dict[str, Any]:
     cores = int(h.get("cores_per_job") or 0) or int(job.cores)  # 0: what the executor gives the job
     if cores < 1:
         raise IladBenchError(f"harness.cores_per_job={h.get('cores_per_job')}: give 0 (the executor's share) or a positive count")
-    tasks = make_tasks(prof, cfg, job.category, workers=max(1, cores))
+    tasks = make_tasks(prof, cfg, job.category, workers=cores)
     train_task, test_task, test_ids = tasks["train"], tasks["test"], tasks["test_ids"]
     demos_file = demo_path(prof, job.category, tasks["train_ids"]) if spec.needs_demos(cfg) else None
     atomic_write_json(
