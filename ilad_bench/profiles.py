@@ -1,4 +1,4 @@
-"""Profiles: named sets of run settings (`ilad_bench/profiles/{smoke,quick,paper}.toml`).
+"""Profiles: named sets of run settings (`ilad_bench/profiles/{smoke,quick,cpu,paper}.toml`).
 
 A profile is data. Sections `[task]`, `[demos]` and `[harness]` are read by the harness,
 `[method.<name>]` by the method's config dataclass (see `method_config`). Any field can be
@@ -60,6 +60,46 @@ def available_profiles() -> list[str]:
     return sorted(p.stem for p in PROFILES_DIR.glob("*.toml"))
 
 
+def _profile_path(name: str) -> Path:
+    """The .toml file of profile `name` (a shipped profile's name or a path)."""
+    path = Path(name)
+    if path.suffix != ".toml":
+        path = PROFILES_DIR / f"{name}.toml"
+    if not path.is_file():
+        raise IladBenchError(f"unknown profile {name!r}; known profiles: {', '.join(available_profiles())}")
+    return path
+
+
+def merge_tables(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    """A copy of `base` with `top`'s values over it, tables merged key by key (lists replaced)."""
+    out = copy.deepcopy(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_tables(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _read_profile(name: str, seen: tuple[Path, ...]) -> tuple[Path, dict[str, Any]]:
+    """(path, data) of profile `name`, with the profile named by its top-level `extends` (a
+    shipped profile's name) under it: a profile states only what differs from its base."""
+    path = _profile_path(name)
+    if path in seen:
+        chain = " -> ".join(p.stem for p in (*seen, path))
+        raise IladBenchError(f"profile {path} extends itself ({chain}); remove the cycle of `extends`")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise IladBenchError(f"profile {path} is not valid TOML: {e}") from e
+    base = data.pop("extends", None)
+    if base is None:
+        return path, data
+    if not isinstance(base, str):
+        raise IladBenchError(f"profile {path}: extends = {base!r} must be a profile's name, e.g. extends = \"quick\"")
+    return path, merge_tables(_read_profile(base, (*seen, path))[1], data)
+
+
 def load_profile(name: str, overrides: Sequence[str] = ()) -> dict[str, Any]:
     """Load profile `name` (or a path to a .toml file) and apply `section.key=value` overrides.
 
@@ -67,15 +107,7 @@ def load_profile(name: str, overrides: Sequence[str] = ()) -> dict[str, Any]:
     ones) or a value of the wrong type. The result has every harness section and a `method`
     table (possibly empty); `profile` holds the profile's name and `overrides` the overrides.
     """
-    path = Path(name)
-    if path.suffix != ".toml":
-        path = PROFILES_DIR / f"{name}.toml"
-    if not path.is_file():
-        raise IladBenchError(f"unknown profile {name!r}; known profiles: {', '.join(available_profiles())}")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise IladBenchError(f"profile {path} is not valid TOML: {e}") from e
+    path, data = _read_profile(name, ())
     for section in HARNESS_SECTIONS:
         if not isinstance(data.get(section), dict):
             raise IladBenchError(f"profile {path} has no [{section}] section")

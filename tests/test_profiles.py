@@ -10,7 +10,7 @@ from ilad_bench.errors import IladBenchError
 from ilad_bench.profiles import available_profiles, for_method, load_profile, method_config
 
 
-@pytest.mark.parametrize("name", ["smoke", "quick", "paper"])
+@pytest.mark.parametrize("name", ["smoke", "quick", "cpu", "paper"])
 def test_shipped_profiles_have_the_harness_fields(name: str) -> None:
     prof = load_profile(name)
     assert prof["profile"] == name

@@ -32,8 +32,9 @@ class RunConfig:
     seed: tuple[int, ...] = ()
     """Explicit seeds (instead of --seeds)."""
     profile: str = "quick"
-    """Profile: smoke (whole pipeline in about a minute), quick (CPU-sized), paper (the paper's
-    settings), or a path to a .toml file."""
+    """Profile: smoke (whole pipeline in about a minute), quick (the fast look: about an hour per
+    category on 2 cores), cpu (quick with 6x the training: about 1-1.5 h per job on one core),
+    paper (the paper's settings), or a path to a .toml file."""
     demos: int | None = None
     """Demonstrations per category (100, or 1000 = "large"); same as --set demos.num=N."""
     set: tuple[str, ...] = ()
