@@ -468,3 +468,54 @@ def test_demos_generate_cli_returns_existing_dataset(smoke, capsys):
     out = smoke["folder"].parent
     assert main(["generate", "--category", CATEGORY, "--num", "2", "--profile", "smoke", "--out", str(out)]) == 0
     assert capsys.readouterr().out.strip().endswith("bottle-train-cem-2.h5")
+
+
+def test_chosen_attempts_is_the_first_successes_of_a_finished_prefix():
+    from ilad_bench.demos.generate import chosen_attempts
+
+    rec = lambda i, ok: {"attempt": i, "status": "ok" if ok else "failed"}  # noqa: E731
+    # attempts 0-3 known: 0 ok, 1 failed, 2 ok -> {0, 2}, whatever finished in which order
+    assert chosen_attempts([rec(2, True), rec(0, True), rec(1, False), rec(3, True)], 2) == [0, 2]
+    # 3 succeeded before 1 finished (two workers): not decided until 1 is known
+    assert chosen_attempts([rec(0, True), rec(3, True), rec(2, True)], 2) is None
+    assert chosen_attempts([rec(0, True), rec(3, True), rec(2, True), rec(1, True)], 2) == [0, 1]
+    assert chosen_attempts([rec(0, False), rec(1, False)], 1) is None
+
+
+@pytest.mark.slow
+def test_same_spec_same_content_with_two_workers(smoke, tmp_path):
+    """The smoke dataset was made by one worker through an interruption (and, on a fresh
+    cache, with the grasps synthesized in that process); two workers make it bit for bit."""
+    from ilad_bench.demos.generate import generate
+    from ilad_bench.io import sha256_file
+
+    path = generate(smoke["spec"], out=tmp_path, progress=False, workers=2)
+    assert sha256_file(path) == sha256_file(smoke["path"])
+    a = json.loads(path.with_suffix(".json").read_text())["ilad"]
+    b = json.loads(smoke["path"].with_suffix(".json").read_text())["ilad"]
+    assert a["chosen_attempts"] == b["chosen_attempts"] and a["attempts"] == b["attempts"]
+
+
+@pytest.mark.slow
+def test_damaged_dataset_is_repaired_to_the_same_content(smoke, tmp_path):
+    import shutil
+
+    from ilad_bench.demos import load_dataset
+    from ilad_bench.demos.generate import generate
+    from ilad_bench.io import sha256_file
+
+    folder = tmp_path / smoke["folder"].name
+    shutil.copytree(smoke["folder"], folder)
+    final = folder / smoke["path"].name
+    want = sha256_file(smoke["path"])
+    with open(final, "r+b") as f:  # a cut merged file
+        f.truncate(final.stat().st_size // 2)
+    with pytest.raises(IladBenchError, match="re-merged from"):
+        load_dataset(final)
+    assert sha256_file(generate(smoke["spec"], out=tmp_path, progress=False)) == want
+    # a cut part: regenerated (the attempt is a function of its index), then merged again
+    part = sorted((folder / "parts").glob("attempt-*.h5"))[0]
+    with open(part, "r+b") as f:
+        f.truncate(100)
+    final.unlink()
+    assert sha256_file(generate(smoke["spec"], out=tmp_path, progress=False)) == want

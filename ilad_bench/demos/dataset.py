@@ -140,7 +140,8 @@ def load_dataset(path: str | Path, env_id: str | None = None) -> Dataset:
         )
     want = info.get("ilad", {}).get("sha256")
     if want is not None and sha256_file(path) != want:
-        raise IladBenchError(f"{path} does not match its recorded SHA-256 (corrupt or edited); regenerate it")
+        raise IladBenchError(f"{path} does not match its recorded SHA-256 (corrupt or edited); the command that made it "
+                             f"repairs it (re-merged from {path.parent / 'parts'}): run it again, or delete {path.parent} to regenerate")
     trajs = []
     try:
         with h5py.File(path, "r") as f:

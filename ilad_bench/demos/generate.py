@@ -40,6 +40,8 @@ from ilad_bench.io import hash_json
 PLANNERS = ("cem", "rrt")
 #: DemoSpec fields of the closing phase (in the dataset key only when it is on).
 CLOSING_KEYS = ("close_steps", "hold_steps", "squeeze")
+#: Version of the dataset key (`DemoSpec.config`): bumped when the same spec makes other content.
+DEMO_KEY_VERSION = 3
 #: Where the CEM candidates are simulated (the executing env is always physx_cpu).
 BACKENDS = ("physx_cpu", "physx_cuda")
 #: Rollout simulators of the physx_cpu backend: lean (`sim.CPURolloutSim`) or ManiSkill's full
@@ -180,8 +182,13 @@ class DemoSpec:
         profile = dataclasses.asdict(get_profile(self.profile))
         if profile["cem"]["execute"] == "best":
             del profile["cem"]["execute"]
-        return {"spec": spec, "profile": profile,
-                "object_ids": self.object_ids(), "physics": physics, "v": 2}
+        from ilad_bench.demos.library import LIBRARY_VERSION
+
+        # v3: attempts are pure functions of their index (fresh scenes and seeds per attempt) and
+        # a dataset is the first `num` successes by index (`chosen_attempts`): the same content
+        # for any number of workers or interruptions. v2 datasets depended on both.
+        return {"spec": spec, "profile": profile, "object_ids": self.object_ids(), "physics": physics,
+                "grasp_library": LIBRARY_VERSION, "v": DEMO_KEY_VERSION}
 
     def object_ids(self) -> list[str]:
         """The objects demos are made on."""
@@ -232,6 +239,11 @@ def nearest_base_target(target: torch.Tensor, current: torch.Tensor) -> torch.Te
     return best
 
 
+def attempt_seed(spec: DemoSpec, index: int) -> int:
+    """The reset (and planner) seed of attempt `index`: everything the attempt draws comes from it."""
+    return int(spec.seed) * 1_000_003 + int(index)
+
+
 def dataset_dir(spec: DemoSpec, out: str | Path | None = None) -> Path:
     """The folder of a spec's dataset."""
     base = Path(out) if out is not None else paths.demos_dir()
@@ -254,19 +266,41 @@ class DemoWorker:
         self.profile = get_profile(spec.profile)
         self.cem_cfg = dataclasses.replace(self.profile.cem, delta=spec.delta, execute=spec.execute)
         self.ids = spec.object_ids()
-        self.env = rollout_sims.make_task_env(spec.category, self.ids, spec.split)
+        self.rollout = rollout
         self.plan_env = None
-        if spec.backend == "physx_cuda":
-            self.sim = rollout_sims.GPURolloutSim(self.env, self.cem_cfg.samples)
-        else:
-            self.plan_env = rollout_sims.make_task_env(spec.category, self.ids, spec.split, obs_mode="none", reward_mode="none")
-            sim_cls = rollout_sims.CPURolloutSim if rollout == "lean" else rollout_sims.StepActionRolloutSim
-            self.sim = sim_cls(self.plan_env)
+        self._build_envs()
         self.hand = hand_model()
         from mani_skill.utils import gym_utils
 
         self.max_episode_steps = int(gym_utils.find_max_episode_steps_value(self.env))
         self._grasps: dict[str, Any] = {}
+        self._fresh = True
+
+    def _build_envs(self) -> None:
+        """Make the executing env, the planning env and the candidate simulator."""
+        from ilad_bench.demos import sim as rollout_sims
+
+        spec = self.spec
+        self.env = rollout_sims.make_task_env(spec.category, self.ids, spec.split)
+        if spec.backend == "physx_cuda":
+            self.sim = rollout_sims.GPURolloutSim(self.env, self.cem_cfg.samples)
+        else:
+            self.plan_env = rollout_sims.make_task_env(spec.category, self.ids, spec.split, obs_mode="none", reward_mode="none")
+            sim_cls = rollout_sims.CPURolloutSim if self.rollout == "lean" else rollout_sims.StepActionRolloutSim
+            self.sim = sim_cls(self.plan_env)
+
+    def _start_attempt(self, seed: int) -> None:
+        """Make the attempt a function of its seed alone, whatever ran in this process before
+        (other attempts, grasp synthesis): fresh physics scenes (a PhysX scene keeps contact
+        caches across resets, so the same actions after other episodes give other states; this
+        is what made 1 and 2 workers, or a resume, give different datasets) and seeded global
+        RNGs. Rebuilding the two envs costs about 3 s, against 30-150 s of planning."""
+        if not self._fresh:
+            self.close()
+            self._build_envs()
+        self._fresh = False
+        torch.manual_seed(seed)
+        np.random.seed(seed % 2**32)
 
     def env_info(self) -> dict[str, Any]:
         """ManiSkill's `env_info` of the recorded task."""
@@ -305,7 +339,8 @@ class DemoWorker:
 
         t0 = time.perf_counter()
         self.sim.seconds = 0.0
-        seed = int(self.spec.seed) * 1_000_003 + index
+        seed = attempt_seed(self.spec, index)
+        self._start_attempt(seed)
         rng = np.random.default_rng(seed)
         env, u = self.env, self.env.unwrapped
         obs, _ = env.reset(seed=seed)
@@ -316,7 +351,17 @@ class DemoWorker:
         grasp_index = -1
         t_grasp = time.perf_counter()
         if self.spec.grasp_pose:
-            lib = self.grasps_for(asset, rest_index_of(env, asset))
+            rest = rest_index_of(env, asset)
+            if f"{asset.object_id}/{rest}" not in self._grasps:
+                # Synthesis and validation (first use of this object's pose in this process)
+                # build their own scenes and draw from the global RNGs: start this attempt over
+                # from fresh scenes and seeds, as a process that found the grasps cached would.
+                self.grasps_for(asset, rest)
+                self._start_attempt(seed)
+                env, u = self.env, self.env.unwrapped
+                obs, _ = env.reset(seed=seed)
+                p1 = u.object_position()[0].cpu().float()
+            lib = self.grasps_for(asset, rest)
             g = lib.grasps
             if len(g) == 0:
                 return dict(rec, status="failed", reason=f"no valid grasp for {asset.object_id}", seconds=time.perf_counter() - t0)
@@ -525,17 +570,61 @@ def _run_in_process(index: int, parts_dir: str) -> dict[str, Any]:
     return _PROCESS_WORKER["w"].attempt(index, Path(parts_dir))
 
 
+def chosen_attempts(records: list[dict[str, Any]], num: int) -> list[int] | None:
+    """The attempts a dataset of `num` demos is made of: the first `num` successful attempts by
+    index, once every attempt before the last of them has finished (its outcome is known);
+    None while that is not yet so. The same set whatever the number of workers, the order in
+    which attempts finished, or where a run was interrupted (attempts are pure functions of
+    their index: `DemoWorker._start_attempt`)."""
+    status = {int(r["attempt"]): r["status"] for r in records}
+    ok: list[int] = []
+    i = 0
+    while len(ok) < num and i in status:
+        if status[i] == "ok":
+            ok.append(i)
+        i += 1
+    return ok if len(ok) == num else None
+
+
+def _part_readable(path: Path) -> bool:
+    """Whether a part (.h5 + .json) can be merged: both files open and hold one trajectory."""
+    import h5py
+
+    from ilad_bench.io import read_json
+
+    try:
+        js = read_json(path.with_suffix(".json"))
+        with h5py.File(path, "r") as f:
+            return "traj_0" in f and "actions" in f["traj_0"] and len(js["episodes"]) == 1
+    except (OSError, KeyError, TypeError, ValueError):
+        return False
+
+
+def _final_intact(final: Path) -> bool:
+    """Whether the merged dataset and its metadata exist and the .h5 matches its recorded SHA-256."""
+    from ilad_bench.io import read_json, sha256_file
+
+    try:
+        want = read_json(final.with_suffix(".json"))["ilad"]["sha256"]
+        return final.exists() and sha256_file(final) == want
+    except (OSError, KeyError, TypeError, ValueError):
+        return False
+
+
 def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, progress: bool = True, max_attempts: int | None = None,
              rollout: str = "lean") -> Path:
-    """Make (or finish) the dataset of `spec`; returns the .h5 path. Resumable: finished demos
-    and logged attempts are kept; the run continues with the next attempt. `rollout` picks the
-    physx_cpu candidate simulator (`CPU_ROLLOUTS`; "step-action" only to time the reference)."""
+    """Make (or finish, or repair) the dataset of `spec`; returns the .h5 path. Resumable:
+    finished demos and logged attempts are kept; the run continues with the next attempt. The
+    content depends on the spec alone (`chosen_attempts`), not on `workers` or interruptions.
+    A merged dataset that does not match its SHA-256 is re-merged from its parts; a damaged
+    part is regenerated (the same attempt gives the same demo). `rollout` picks the physx_cpu
+    candidate simulator (`CPU_ROLLOUTS`; "step-action" only to time the reference)."""
     from ilad_bench.demos.dataset import merge_parts
     from ilad_bench.io import atomic_write_json
 
     folder = dataset_dir(spec, out)
     final = folder / f"{spec.name}.h5"
-    if final.exists() and final.with_suffix(".json").exists():
+    if _final_intact(final):
         return final
     if spec.backend == "physx_cuda":  # a clear error before any folder is made
         from ilad_bench.demos.sim import require_physx_gpu
@@ -546,9 +635,14 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
     atomic_write_json(folder / "config.json", spec.config())
     log = folder / "attempts.jsonl"
     done = read_attempts(log)
-    tried = {r["attempt"] for r in done}
-    ok = sorted(r["attempt"] for r in done if r["status"] == "ok" and (parts / f"attempt-{r['attempt']:05d}.h5").exists())
-    tried -= {r["attempt"] for r in done if r["status"] == "ok"} - set(ok)  # logged ok but part lost: redo
+    part = lambda i: parts / f"attempt-{i:05d}.h5"  # noqa: E731
+    lost = {int(r["attempt"]) for r in done if r["status"] == "ok" and not _part_readable(part(int(r["attempt"])))}
+    for i in lost:  # logged ok but the part is missing or damaged: redo the attempt
+        for p in (part(i), part(i).with_suffix(".json")):
+            p.unlink(missing_ok=True)
+    done = [r for r in done if int(r["attempt"]) not in lost]
+    tried = {int(r["attempt"]) for r in done}
+    ok = sorted(int(r["attempt"]) for r in done if r["status"] == "ok")
     limit = max_attempts if max_attempts is not None else math.ceil(spec.num * get_profile(spec.profile).attempts_per_demo) + 2
     todo = [i for i in range(limit) if i not in tried]
     bar = None
@@ -559,20 +653,23 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
 
     def record(rec: dict[str, Any]) -> None:
         _append(log, rec)
+        done.append(rec)
         if rec["status"] == "ok":
             ok.append(rec["attempt"])
             if bar is not None:
                 bar.update(1)
         if bar is not None:
-            n_try = len(read_attempts(log))
-            bar.set_postfix(tries=n_try, reach=f"{len(ok) / max(1, n_try):.0%}")
+            bar.set_postfix(tries=len(done), reach=f"{len(ok) / max(1, len(done)):.0%}")
 
-    if len(ok) < spec.num:
+    def finished() -> bool:
+        return chosen_attempts(done, spec.num) is not None
+
+    if not finished():
         if workers <= 1:
             worker = DemoWorker(spec, rollout)
             try:
                 for i in todo:
-                    if len(ok) >= spec.num:
+                    if finished():
                         break
                     record(worker.attempt(i, parts))
             finally:
@@ -583,36 +680,35 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
             from ilad_bench.procs import worker_pool
 
             with worker_pool(workers, initializer=_init_process, initargs=(spec, rollout)) as pool:
-                pending = set()
+                pending: dict[Any, int] = {}
                 it = iter(todo)
-                while True:
+                while not finished():
+                    # Submit in index order; enough to finish if every pending attempt succeeds.
                     while len(pending) < workers and len(ok) + len(pending) < spec.num + workers - 1:
                         i = next(it, None)
                         if i is None:
                             break
-                        pending.add(pool.submit(_run_in_process, i, str(parts)))
+                        pending[pool.submit(_run_in_process, i, str(parts))] = i
                     if not pending:
                         break
-                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in finished:
+                    ready, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                    for f in ready:
+                        del pending[f]
                         record(f.result())
-                    if len(ok) >= spec.num:
-                        for f in pending:
-                            f.cancel()
-                        for f in pending:
-                            if not f.cancelled():
-                                record(f.result())
-                        break
+                for f in pending:  # attempts past the chosen set: not needed
+                    f.cancel()
+                for f in pending:
+                    if not f.cancelled():
+                        record(f.result())
     if bar is not None:
         bar.close()
-    if len(ok) < spec.num:
-        n_try = len(read_attempts(log))
+    chosen = chosen_attempts(done, spec.num)
+    if chosen is None:
         raise IladBenchError(
-            f"only {len(ok)} of {spec.num} demos reached delta={spec.delta} in {n_try} attempts (reasons in {log}); "
+            f"only {len(ok)} of {spec.num} demos reached delta={spec.delta} in {len(done)} attempts (reasons in {log}); "
             "raise the attempt budget, use a larger profile, or check the grasps with `ilad-bench grasps preview`"
         )
-    chosen = sorted(ok)[: spec.num]
-    attempts = read_attempts(log)
+    used = [r for r in done if int(r["attempt"]) <= chosen[-1]]
     meta = {
         "name": spec.name,
         "category": spec.category,
@@ -625,8 +721,9 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
         "config_hash": hash_json(spec.config()),
         "config": spec.config(),
         "closing": spec.closing() if spec.closes else None,
-        "attempts": len(attempts),
-        "reached": sum(r["status"] == "ok" for r in attempts),
+        "attempts": len(used),
+        "reached": sum(r["status"] == "ok" for r in used),
+        "chosen_attempts": chosen,
     }
-    merge_parts([parts / f"attempt-{i:05d}.h5" for i in chosen], final, meta)
+    merge_parts([part(i) for i in chosen], final, meta)
     return final

@@ -118,7 +118,7 @@ def object_grasps(
     buf = _io.BytesIO()
     np.savez(buf, **cand.to_dict(), valid=valid, displacement=disp)
     atomic_write_bytes(path, buf.getvalue())
-    return ObjectGrasps(asset.object_id, cand, valid, disp, path)
+    return _read(path, asset.object_id)  # what a later process reads, to the bit
 
 
 def library_files(asset) -> list[Path]:
