@@ -111,6 +111,13 @@ STATE_DIM = sum(w for _, w in STATE_LAYOUT)
 _PARK_X0, _PARK_SPACING = 20.0, 1.0
 
 
+def default_render_backend() -> str:
+    """The render backend the task uses when `render_backend` is not given: ManiSkill's default
+    "gpu" with CUDA; "cpu" without, which is the device ManiSkill falls back to then, minus its
+    'CUDA device was not found' warning (the same renderer, so the same camera observations)."""
+    return "gpu" if torch.cuda.is_available() else "cpu"
+
+
 def state_slices() -> dict[str, slice]:
     """Where each part of `obs["state"]` lies (see `STATE_LAYOUT`)."""
     out, start = {}, 0
@@ -142,6 +149,7 @@ class ILADRelocateEnv(BaseEnv):
             not stepped since it was built), so that `reset(seed=s)` and the same actions give
             bitwise the same trajectory as in a fresh env, whatever ran before. Off by default:
             a rebuild costs about as much as an episode (docs/tasks.md, "Determinism").
+        render_backend (ManiSkill's): defaults to `default_render_backend()` ("cpu" without CUDA).
     """
 
     SUPPORTED_ROBOTS = [fa.AGENT_UID]
@@ -196,6 +204,7 @@ class ILADRelocateEnv(BaseEnv):
         self._rest_np = np.stack([resting_poses(a, self.physics, settle_cfg) for a in self.assets])  # (A, R, 8)
         self._points_np = np.stack([a.surface_points(self.num_points, seed=0) for a in self.assets]).astype(np.float32)
         self._com_np = np.stack([np.asarray(a.center_of_mass, dtype=np.float32) for a in self.assets])
+        kwargs.setdefault("render_backend", default_render_backend())  # an explicit choice stays
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
     # ------------------------------------------------------------------------------------------

@@ -218,3 +218,30 @@ def test_ray_executor_runs_a_smoke_job(tmp_path: Path) -> None:
     for seed in (0, 1):
         res = read_json(tmp_path / "toy" / "bottle" / f"seed{seed}" / "eval_test.json")
         assert res["seed"] == seed and res["trials"] == 4
+
+
+def test_a_failing_job_prints_one_line_and_keeps_the_traceback(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    flag = tmp_path / "broken"
+    flag.touch()
+    args = _run_args(tmp_path / "runs", "method.toy.iterations=4", f"method.toy.fail_while={flag}")
+    assert run_cmd.main(args) == 1
+    err = capsys.readouterr().err
+    rd = tmp_path / "runs" / "toy" / "bottle" / "seed0"
+    failed = [line for line in err.splitlines() if line.startswith("FAILED test_harness_toy/bottle/seed0")]
+    assert len(failed) == 1 and "Traceback" not in err and "--verbose" in err
+    # the cause (type, message on one line, where it was raised) and where the traceback went
+    assert "RuntimeError: toy failure at iteration 2 second line of the message (at test_harness_toy.py:" in failed[0]
+    assert "in toy_train)" in failed[0] and f"traceback in {rd / 'log.txt'}" in failed[0]
+    assert "Traceback (most recent call last)" in (rd / "log.txt").read_text()
+    mark = read_json(rd / "failed.json")
+    assert "toy failure" in mark["error"] and "raise RuntimeError" in mark["traceback"]
+    assert run_cmd.main([*args, "--verbose"]) == 1
+    assert "Traceback (most recent call last)" in capsys.readouterr().err  # --verbose shows it
+    # the cause removed, the same command resumes and finishes; the folder is no longer marked
+    flag.unlink()
+    assert run_cmd.main(args) == 0
+    assert not (rd / "failed.json").exists() and (rd / "eval_test.json").exists()
+    from ilad_bench.harness.job import failure_line
+
+    # the suite's own errors stay as they are worded
+    assert failure_line(IladBenchError("demo dataset x is corrupt; regenerate it")) == "demo dataset x is corrupt; regenerate it"

@@ -6,25 +6,9 @@ from pathlib import Path
 
 import pytest
 
+import ilad_bench.demos  # noqa: F401  (the real stack: fails, not skips, when it does not import)
+import ilad_bench.tasks  # noqa: F401
 from ilad_bench.io import read_json
-
-
-def _need_real_stack(methods: tuple[str, ...]) -> None:
-    try:
-        from ilad_bench.tasks import RelocateTaskFactory  # noqa: F401
-    except ImportError as e:
-        pytest.skip(f"not available yet: ilad_bench.tasks.RelocateTaskFactory ({e})")
-    from ilad_bench.harness.job import build_config, resolve_method
-    from ilad_bench.profiles import load_profile
-
-    prof = load_profile("smoke")
-    for m in methods:
-        spec = resolve_method(m)
-        if spec.needs_demos(build_config(spec, prof)):
-            try:
-                from ilad_bench.demos import ensure_demos  # noqa: F401
-            except ImportError as e:
-                pytest.skip(f"not available yet: ilad_bench.demos.ensure_demos ({e})")
 
 
 @pytest.mark.slow
@@ -32,7 +16,6 @@ def test_smoke_sweep_two_methods_two_seeds_then_table(tmp_path: Path, capsys: py
     from ilad_bench.commands import run as run_cmd, table as table_cmd
 
     methods = ("rl", "ilad")
-    _need_real_stack(methods)
     args = ["--method", *methods, "--category", "bottle", "--seeds", "2", "--profile", "smoke", "--out", str(tmp_path)]
     assert run_cmd.main(args) == 0
     folders = sorted(p.name for p in tmp_path.iterdir() if p.is_dir() and not p.name.startswith("."))  # .locks: the run folders' locks
@@ -86,7 +69,6 @@ def test_real_method_resumes_after_kill_to_the_uninterrupted_result(tmp_path: Pa
 
     from ilad_bench.commands import run as run_cmd
 
-    _need_real_stack(("rl",))
     repo = Path(__file__).resolve().parent.parent
     args = ["--method", "rl", "--category", "bottle", "--seeds", "1", "--profile", "smoke", "--no-table",
             "--set", "method.rl.iterations=6"]

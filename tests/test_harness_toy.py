@@ -12,6 +12,7 @@ Other tests use them with `--method test_harness_toy:METHOD --set task.factory=t
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from typing import Any
 
@@ -98,6 +99,9 @@ class ToyConfig:
     """Initial gain (0 = the policy does not move)."""
     step_delay_s: float = 0.0
     """Extra wall time per iteration (lets tests kill a job mid-training)."""
+    fail_while: str = ""
+    """Raise a plain RuntimeError at iteration 2 while this file exists ("": never; tests of
+    failure reporting: deleting the file is the fix, the config stays the same)."""
     checkpoint_every: int = 1
     """Checkpoint interval in iterations."""
 
@@ -140,6 +144,8 @@ def toy_train(cfg: ToyConfig, ctx: MethodContext) -> None:
             k, b, best = cand_k, cand_b, cand
         if cfg.step_delay_s:
             time.sleep(cfg.step_delay_s)
+        if it == 2 and cfg.fail_while and os.path.exists(cfg.fail_while):
+            raise RuntimeError(f"toy failure at iteration {it}\nsecond line of the message")
         ctx.report(it, {"return": best, "gain": k}, ToyAgent(k, b))
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             ctx.checkpoints.save(it + 1, {"k": k, "b": b.tolist()})

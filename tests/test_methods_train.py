@@ -36,11 +36,8 @@ def one_thread() -> Any:
 
 @pytest.fixture(scope="module")
 def task() -> Any:
-    try:
-        from ilad_bench.tasks import RelocateTaskFactory
-    except ImportError as e:
-        pytest.skip(f"not available yet: ilad_bench.tasks.RelocateTaskFactory ({e})")
     from ilad_bench import assets
+    from ilad_bench.tasks import RelocateTaskFactory
 
     ids = list(assets.object_ids(CATEGORY, "train"))[:2]
     return RelocateTaskFactory(CATEGORY, obs_mode="state", backend="physx_cpu", object_ids=ids)

@@ -115,11 +115,8 @@ def test_test_it_snippet_runs_for_a_demo_method(monkeypatch: pytest.MonkeyPatch,
     smoke sizes, registered as "my_method")."""
     import torch
 
-    try:
-        import ilad_bench.tasks  # noqa: F401
-    except ImportError as e:
-        pytest.skip(f"not available yet: ilad_bench.tasks ({e})")
     import ilad_bench.methods
+    import ilad_bench.tasks  # noqa: F401
     from ilad_bench.baselines.ilad import ILADConfig
 
     @dataclasses.dataclass

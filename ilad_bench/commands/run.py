@@ -50,6 +50,8 @@ class RunConfig:
     """Root of the run folders (default: $ILAD_BENCH_RUNS/<profile>, i.e. runs/<profile>)."""
     table: bool = True
     """Print the main table of everything finished under --out at the end."""
+    verbose: bool = False
+    """Print the traceback of each failed job (always kept in its run folder's log.txt)."""
 
 
 #: Options that take several values; given twice (`--set a=1 --set b=2`) they add up.
@@ -109,7 +111,12 @@ def _sweep(argv: list[str]) -> int:
     results = run_jobs(jobs, cfg.executor, cfg.workers, cfg.ray_address)
     failed = [r for r in results if r.get("status") == "failed"]
     for r in failed:
-        print(f"FAILED {r['job']}: {r['error']}\n{r.get('traceback', '')}", file=sys.stderr)
+        where = f" (traceback in {r['log']})" if r.get("log") else ""
+        print(f"FAILED {r['job']}: {r['error']}{where}", file=sys.stderr)
+        if cfg.verbose and r.get("traceback"):
+            print(r["traceback"].rstrip(), file=sys.stderr)
+    if failed and not cfg.verbose:
+        print("(add --verbose for the tracebacks)", file=sys.stderr)
     if not failed:
         print(f"all {len(results)} job(s) finished; tables: ilad-bench table --runs {jobs[0].out}", file=sys.stderr)
     if cfg.table:

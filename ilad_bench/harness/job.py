@@ -4,8 +4,9 @@ Run folder (docs/architecture.md, "Harness"): `<out>/<method>[-<variant>]/<categ
 with `config.json` (resolved), `command.txt`, `provenance.json`, `metrics.csv` +
 `metrics.parquet`, `tb/`, `checkpoints/`, `train_done.json` (training returned; it pins the
 final checkpoint by SHA-256) and `eval_test.json`, the final result, written last and
-atomically: its presence means done. `<out>/.locks/` holds one lock per run folder while a job
-runs in it.
+atomically: its presence means done; `failed.json` (error and traceback) while the job's last
+start failed (the traceback is also at the end of `log.txt`; `run` prints one line, `--verbose`
+the traceback). `<out>/.locks/` holds one lock per run folder while a job runs in it.
 A job run again resumes where it stopped: finished jobs are skipped, an unfinished one restarts
 the method from its newest checkpoint, a trained one goes straight to the final evaluation.
 """
@@ -73,10 +74,8 @@ def resolve_method(ref: str) -> MethodSpec:
         if not isinstance(obj, MethodSpec):
             raise IladBenchError(f"{ref!r} is a {type(obj).__name__}, not an ilad_bench.api.MethodSpec")
         return obj
-    try:
-        from ilad_bench.methods import load_method
-    except ImportError as e:
-        raise IladBenchError(f"not available yet: the method registry ilad_bench.methods ({e})") from e
+    from ilad_bench.methods import load_method
+
     return load_method(ref)
 
 
@@ -205,9 +204,15 @@ def _lock(path: Path) -> Any:
 def _import_factory(ref: str) -> Callable[..., Any]:
     mod, _, attr = ref.partition(":")
     try:
-        return getattr(importlib.import_module(mod), attr)
-    except (ImportError, AttributeError) as e:
-        raise IladBenchError(f"not available yet: task factory {ref!r} ({type(e).__name__}: {e})") from e
+        module = importlib.import_module(mod)
+    except ModuleNotFoundError as e:
+        if e.name is None or not (mod == e.name or mod.startswith(e.name + ".")):
+            raise  # the module exists but a dependency of it is missing: its own error
+        raise IladBenchError(f"task factory {ref!r}: no module named {e.name!r}") from e
+    try:
+        return getattr(module, attr)
+    except AttributeError as e:
+        raise IladBenchError(f"task factory {ref!r}: module {mod!r} has no attribute {attr!r}") from e
 
 
 def _object_ids(prof: dict[str, Any], category: str) -> tuple[list[str] | None, list[str] | None, dict[str, Any]]:
@@ -216,10 +221,8 @@ def _object_ids(prof: dict[str, Any], category: str) -> tuple[list[str] | None, 
     task = prof["task"]
     if not task["build_assets"]:
         return None, None, {}
-    try:
-        from ilad_bench import assets
-    except ImportError as e:
-        raise IladBenchError(f"not available yet: ilad_bench.assets ({e})") from e
+    from ilad_bench import assets
+
     ids: dict[str, list[str]] = {}
     hashes: dict[str, Any] = {}
     for split, limit in (("train", task["train_objects"]), ("test", task["test_objects"])):
@@ -312,10 +315,8 @@ def prepare_shared(jobs: list["Job"], workers: int = 1) -> None:
 def demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, workers: int | None = None) -> Path:
     """The job's demo dataset, made on its training objects `train_ids` (the policy trains on
     the same ones; None: the demo profile's own choice)."""
-    try:
-        from ilad_bench.demos import ensure_demos
-    except ImportError as e:
-        raise IladBenchError(f"not available yet: ilad_bench.demos.ensure_demos ({e})") from e
+    from ilad_bench.demos import ensure_demos
+
     d = prof["demos"]
     execute = str(d.get("execute", NEW_DEFAULTS["demos"]["execute"]))  # profiles of earlier runs lack it
     key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{execute}-{hash_json(train_ids)[:8]}"
@@ -324,6 +325,20 @@ def demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, 
             ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
                          delta=float(d["delta"]), profile=d["profile"], execute=execute,
                          workers=int(d["workers"]) if workers is None else workers, object_ids=train_ids)
+        )
+
+
+def _check_same_demos(run_dir: Path, demos_id: dict[str, Any]) -> None:
+    """Refuse to resume a run on demos other than those it started with (the dataset's identity
+    is its content hash, recorded in provenance.json): the checkpoints learned from the others."""
+    try:
+        before = (read_json(run_dir / "provenance.json").get("demos") or {}).get("sha256")
+    except (OSError, ValueError):
+        return  # no readable record: the config hash already pins the demo settings
+    if before is not None and before != demos_id["sha256"]:
+        raise IladBenchError(
+            f"{run_dir} was trained on demos with SHA-256 {before[:12]}..., but {demos_id['path']} now has "
+            f"{demos_id['sha256'][:12]}...; resuming would mix the two: restore that dataset, or delete {run_dir} to start over"
         )
 
 
@@ -428,14 +443,51 @@ def _rehash(config: dict[str, Any]) -> str | None:
         return None
 
 
+#: What a failed job leaves in its run folder (removed when the job next starts).
+FAILED_FILE = "failed.json"
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Run one job to completion (or skip it when done); return a summary dict with `status`
-    ("done", "skipped" or "failed"), `run_dir` and, when finished, `success_at_end`."""
+    ("done", "skipped" or "failed"), `run_dir` and, when finished, `success_at_end`. A failure
+    is summarized in one line (`error`); its traceback goes to the run folder's log.txt and
+    failed.json (`log`), and comes back as `traceback` for `run --verbose`."""
     try:
         return _run_job(job)
     except Exception as e:  # noqa: BLE001 - a failed job must not stop the sweep
-        return {"job": job.name, "status": "failed", "error": f"{type(e).__name__}: {e}",
-                "traceback": traceback.format_exc()}
+        tb = traceback.format_exc()
+        summary = {"job": job.name, "status": "failed", "error": failure_line(e), "traceback": tb}
+        log = _record_failure(job, summary)
+        return summary if log is None else {**summary, "log": str(log)}
+
+
+def failure_line(e: BaseException) -> str:
+    """One line naming a job's failure: the suite's own message as it is; anything else as its
+    type, message and the innermost frame that raised it (file:line in function)."""
+    msg = " ".join(str(e).split()) or "(no message)"
+    if isinstance(e, IladBenchError):
+        return msg
+    frames = traceback.extract_tb(e.__traceback__)
+    where = f" (at {Path(frames[-1].filename).name}:{frames[-1].lineno} in {frames[-1].name})" if frames else ""
+    return f"{type(e).__name__}: {msg}{where}"
+
+
+def _record_failure(job: Job, summary: dict[str, Any]) -> Path | None:
+    """Append the failure's traceback to the job's log.txt and mark the folder with failed.json
+    (the next start of the job removes it); returns the log's path, None when the job has no
+    run folder yet (it failed before one was made: nothing to mark)."""
+    try:
+        run_dir = job.resolve()[3]
+        if not run_dir.is_dir():
+            return None
+        log = run_dir / "log.txt"
+        with open(log, "a", encoding="utf-8") as f:
+            f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} FAILED: {summary['error']}\n{summary['traceback']}")
+        atomic_write_json(run_dir / FAILED_FILE, {"error": summary["error"], "traceback": summary["traceback"],
+                                                   "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "command": job.command})
+        return log
+    except Exception:  # noqa: BLE001 - reporting must not hide the failure itself
+        return None
 
 
 def _run_job(job: Job) -> dict[str, Any]:
@@ -514,6 +566,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
                                  "delete the folder to restart it")
         return {**summary, "status": "skipped", "success_at_end": res["success_at_end"]}
     run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / FAILED_FILE).unlink(missing_ok=True)  # an earlier failure: this start replaces it
     atomic_write_json(cfg_file, {**config, "config_hash": config_hash})
     atomic_write_text(run_dir / "command.txt", job.command + "\n")
 
@@ -531,14 +584,12 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
     tasks = make_tasks(prof, cfg, job.category, workers=cores)
     train_task, test_task, test_ids = tasks["train"], tasks["test"], tasks["test_ids"]
     demos_file = demo_path(prof, job.category, tasks["train_ids"]) if spec.needs_demos(cfg) else None
-    atomic_write_json(
-        run_dir / "provenance.json",
-        provenance.collect(job.method, spec, assets=tasks["asset_hashes"],
-                           demos=None if demos_file is None else {"path": str(demos_file), "sha256": provenance.hash_path(demos_file)}),
-    )
-
+    demos_id = None if demos_file is None else {"path": str(demos_file), "sha256": provenance.hash_path(demos_file)}
     store0 = FileCheckpointStore(run_dir, keep=int(h["keep_checkpoints"]))
     found = store0.load_latest()
+    if found is not None and demos_id is not None:
+        _check_same_demos(run_dir, demos_id)
+    atomic_write_json(run_dir / "provenance.json", provenance.collect(job.method, spec, assets=tasks["asset_hashes"], demos=demos_id))
     resume_it = None if found is None else found[0]
     elapsed_before = 0.0 if found is None else float(found[2].get("elapsed_s", 0.0))
     # checkpoint c = c iterations done: rows of iterations >= c came from a killed attempt and

@@ -19,8 +19,6 @@ from typing import Any, Literal
 
 import tyro
 
-from ilad_bench.errors import IladBenchError
-
 
 @dataclasses.dataclass
 class BenchMethodsConfig:
@@ -55,11 +53,8 @@ class BenchMethodsConfig:
 
 
 def _task(prof: dict[str, Any], category: str, rollout: str = "lean", workers: int = 1) -> Any:
-    try:
-        from ilad_bench.tasks import RelocateTaskFactory
-    except ImportError as e:
-        raise IladBenchError(f"not available yet: ilad_bench.tasks.RelocateTaskFactory ({e})") from e
     from ilad_bench import assets
+    from ilad_bench.tasks import RelocateTaskFactory
 
     n = int(prof["task"]["train_objects"])
     ids = list(assets.object_ids(category, "train"))
