@@ -1,7 +1,10 @@
 """Profiles: named sets of run settings (`ilad_bench/profiles/{smoke,quick,cpu,paper}.toml`).
 
 A profile is data. Sections `[task]`, `[demos]` and `[harness]` are read by the harness,
-`[method.<name>]` by the method's config dataclass (see `method_config`). Any field can be
+`[method.<name>]` by the method's config dataclass (see `method_config`), and `[methods]` holds
+settings shared by every method whose config has the field (a plugin's too): a method's own
+section wins over it. A profile may start from another (`extends = "quick"`) and state only what
+differs. Any field can be
 overridden from the command line with `--set section.key=value`
 (`--set method.ilad.joint_learning_interval=20`);
 overrides are parsed as TOML values and must keep the type of the field they replace.
@@ -21,11 +24,14 @@ import re
 import tomllib
 import typing
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Collection, Sequence
 
 from ilad_bench.errors import IladBenchError, check_choice, check_number
 
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
+
+#: Top-level table of settings shared by every method that has the field (`[methods]`).
+SHARED_METHOD_SECTION = "methods"
 
 #: Sections owned by the harness; their keys are checked strictly.
 HARNESS_SECTIONS = ("task", "demos", "harness")
@@ -112,6 +118,7 @@ def load_profile(name: str, overrides: Sequence[str] = ()) -> dict[str, Any]:
         if not isinstance(data.get(section), dict):
             raise IladBenchError(f"profile {path} has no [{section}] section")
     data.setdefault("method", {})
+    data.setdefault(SHARED_METHOD_SECTION, {})
     prof = copy.deepcopy(data)
     prof["profile"] = path.stem
     for item in overrides:
@@ -138,6 +145,16 @@ def check_harness_sections(prof: dict[str, Any]) -> None:
         raise IladBenchError("demos.planner='rrt' plans toward the target grasp: it needs demos.grasp_pose=true")
 
 
+def check_shared_overrides(prof: dict[str, Any], fields: Collection[str]) -> None:
+    """Raise IladBenchError for a `methods.<key>=...` override that is a field of none of the
+    run's methods (`fields`: the union of their config fields): it would change nothing."""
+    for item in prof.get("overrides", []):
+        parts = item.partition("=")[0].strip().split(".")
+        if parts[0] == SHARED_METHOD_SECTION and len(parts) == 2 and parts[1] not in fields:
+            raise IladBenchError(f"--set {item}: no method being run has a field {parts[1]!r}; "
+                                 "see `ilad-bench methods NAME` for a method's fields")
+
+
 def check_method_overrides(prof: dict[str, Any], methods: Sequence[str]) -> None:
     """Raise IladBenchError for a `method.<name>.<key>=...` override of a method that is not among
     `methods` (the run's): it would change nothing, silently."""
@@ -150,17 +167,36 @@ def check_method_overrides(prof: dict[str, Any], methods: Sequence[str]) -> None
             )
 
 
-def for_method(prof: dict[str, Any], method: str) -> dict[str, Any]:
+def method_section(prof: dict[str, Any], method: str, fields: Collection[str]) -> dict[str, Any]:
+    """The settings of `method`: the `[methods]` keys that are among its config's `fields`,
+    under its own `[method.<name>]` section (which wins)."""
+    shared = {k: v for k, v in prof.get(SHARED_METHOD_SECTION, {}).items() if k in fields}
+    return copy.deepcopy({**shared, **prof.get("method", {}).get(method, {})})
+
+
+def for_method(prof: dict[str, Any], method: str, fields: Collection[str] = ()) -> dict[str, Any]:
     """The part of a resolved profile that one method's jobs see: the harness sections, the
-    method's own `[method.<name>]` section, and the overrides outside other methods' sections.
+    method's settings (`method_section`: its own section over the `[methods]` keys among its
+    config's `fields`), and the overrides outside other methods' sections (a `methods.<key>`
+    override only when `key` is one of `fields`).
 
     A job's config hash, its run folder's check and its results' label are built from this, so
     `--set method.ilad.iterations=150` in a sweep of `rl ilad` leaves the RL jobs identical to a
-    plain RL run (reused, and in the same leaderboard row)."""
-    out = copy.deepcopy({k: v for k, v in prof.items() if k not in ("method", "overrides")})
-    out["method"] = {method: copy.deepcopy(prof["method"][method])} if method in prof.get("method", {}) else {}
-    out["overrides"] = [o for o in prof.get("overrides", [])
-                        if not o.startswith("method.") or o.startswith(f"method.{method}.")]
+    plain RL run (reused, and in the same leaderboard row), and moving a setting between a
+    method's section and `[methods]` changes no hash."""
+    out = copy.deepcopy({k: v for k, v in prof.items() if k not in ("method", "overrides", SHARED_METHOD_SECTION)})
+    section = method_section(prof, method, fields)
+    out["method"] = {method: section} if section or method in prof.get("method", {}) else {}
+
+    def mine(o: str) -> bool:
+        parts = o.partition("=")[0].strip().split(".")
+        if parts[0] == "method":
+            return len(parts) > 1 and parts[1] == method
+        if parts[0] == SHARED_METHOD_SECTION:
+            return len(parts) > 1 and parts[1] in fields
+        return True
+
+    out["overrides"] = [o for o in prof.get("overrides", []) if mine(o)]
     return out
 
 
@@ -196,8 +232,20 @@ def apply_override(prof: dict[str, Any], item: str) -> None:
             value = _coerce(value, table[field], item)
         table[field] = value
         return
+    if section == SHARED_METHOD_SECTION:
+        if len(parts) != 2:
+            raise IladBenchError(f"bad override {item!r}; settings of every method are set as methods.<field>=value")
+        field = parts[1]
+        shared = prof.setdefault(SHARED_METHOD_SECTION, {})
+        if field in shared:
+            value = _coerce(value, shared[field], item)
+        shared[field] = value
+        for table in prof["method"].values():  # the command line wins over the methods' own sections
+            if field in table:
+                table[field] = _coerce(value, table[field], item)
+        return
     if section not in HARNESS_SECTIONS or len(parts) != 2:
-        valid = ", ".join(f"{s}.<key>" for s in HARNESS_SECTIONS) + ", method.<name>.<field>"
+        valid = ", ".join(f"{s}.<key>" for s in HARNESS_SECTIONS) + ", method.<name>.<field>, methods.<field>"
         raise IladBenchError(f"unknown setting {key!r}; valid forms: {valid}")
     table = prof[section]
     field = parts[1]
@@ -227,17 +275,18 @@ def _coerce(value: Any, current: Any, item: str) -> Any:
 
 
 def method_config(config_cls: type, prof: dict[str, Any], method: str) -> Any:
-    """Build the method's typed config from the dataclass defaults and `[method.<name>]`.
+    """Build the method's typed config from the dataclass defaults, then `[methods]` (its fields
+    only), then `[method.<name>]`.
 
     Unknown fields raise IladBenchError listing the dataclass's fields; values are checked
     against the default's type when there is one, list and tuple fields element by element
     against the field's annotation (`pointnet_widths = [16, "a"]` is refused); an error of the
     config's own `__post_init__` is named as the setting (`method_setting_error`).
     """
-    values = dict(prof.get("method", {}).get(method, {}))
     if not dataclasses.is_dataclass(config_cls):
         raise IladBenchError(f"method {method!r}: config_cls {config_cls!r} is not a dataclass")
     fields = {f.name: f for f in dataclasses.fields(config_cls)}
+    values = method_section(prof, method, fields)
     unknown = sorted(set(values) - set(fields))
     if unknown:
         raise IladBenchError(

@@ -4,7 +4,7 @@
 #
 #   scripts/gpu_check.sh                 # physx_cuda envs with 256, 1024 and 4096 parallel scenes
 #   scripts/gpu_check.sh --dry-run       # same code path on physx_cpu, one env (no GPU needed)
-#   scripts/gpu_check.sh --num-envs 512  # other sizes; any option of `python -m ilad_bench.tasks.gpu_check --help`
+#   scripts/gpu_check.sh --num-envs 512  # other sizes; any option of `python -m ilad_bench.bench.gpu_tasks --help`
 #
 # For each size: builds the env with a different object per parallel scene (8 bottles), checks
 # the scenes hold distinct objects, steps random actions, checks the state stays finite, and
@@ -36,14 +36,14 @@ PY
     echo "gpu_check: nvidia-smi not found; is this a GPU machine? (use --dry-run on CPU)" >&2
   fi
 fi
-"$py" -m ilad_bench.tasks.gpu_check "$@"
+"$py" -m ilad_bench.bench.gpu_tasks "$@"
 
 # Demos (issue 4): CEM candidates batched across physx_cuda scenes (one per candidate, paper
 # profile: 200), the executing env on physx_cpu. Compares a GPU rollout with the CPU one, makes
 # 2 demo attempts, prints demos/h. With --dry-run: the same code on one physx_cpu scene (smoke profile).
 echo "== demos: CEM candidates on the GPU =="
 if [ "${1:-}" = "--dry-run" ]; then
-  "$py" -m ilad_bench.demos.gpu_check --attempts 1 --profile smoke --dry-run
+  "$py" -m ilad_bench.bench.gpu_demos --attempts 1 --profile smoke --dry-run
 else
-  "$py" -m ilad_bench.demos.gpu_check --attempts 2
+  "$py" -m ilad_bench.bench.gpu_demos --attempts 2
 fi

@@ -13,7 +13,8 @@ from ilad_bench.tasks import make_vec_env, RelocateTaskFactory
 """
 
 from ilad_bench.tasks.registration import register_tasks
-from ilad_bench.tasks.vec_env import RelocateTaskFactory, RelocateVecEnv, make_vec_env
+from ilad_bench.tasks.factory import RelocateTaskFactory
+from ilad_bench.tasks.vec_env import RelocateVecEnv, make_vec_env
 
 register_tasks()
 

@@ -23,7 +23,7 @@ TABLE_FRICTION = (0.5, 0.5)
 @dataclasses.dataclass(frozen=True)
 class PhysicsSettings:
     """The PhysX settings the relocate task runs with (and settles its objects with).
-    See `tasks/bench.py` for the measured effect of each."""
+    See `ilad_bench/bench/env.py` for the measured effect of each."""
 
     sim_freq: int = 100
     """Physics steps per second (timestep 1 / sim_freq)."""

@@ -18,7 +18,6 @@ kp = env.keypoints()                     # (4, 17, 3) hand keypoints (KEYPOINT_L
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from typing import Any
 
@@ -54,7 +53,9 @@ def _make_single(category: str, kwargs: dict, seed: int | None = None):
     os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
     import gymnasium as gym
 
-    import ilad_bench.tasks  # noqa: F401  (registers the envs in a spawned worker)
+    from ilad_bench.tasks.registration import register_tasks
+
+    register_tasks()  # idempotent; a spawned worker has them registered already by importing this package
 
     return gym.make(env_id_for(category), **kwargs)
 
@@ -232,41 +233,3 @@ def make_vec_env(category: str, num_envs: int = 1, *, split: str = "train", obje
     """Make `num_envs` relocate environments of `category` (see the module docstring)."""
     return RelocateVecEnv(category, num_envs, split=split, object_ids=object_ids, obs_mode=obs_mode,
                           backend=backend, seed=seed, **env_kwargs)
-
-
-#: How a factory's CPU environments are stepped: "lean" (`tasks.lean`, in-process batched, the
-#: default) or "gym" (this module's `RelocateVecEnv`: ManiSkill's env.step, one process per env).
-ROLLOUTS = ("lean", "gym")
-
-
-@dataclasses.dataclass
-class RelocateTaskFactory:
-    """`ilad_bench.api.TaskFactory` of a relocate category: the harness's way to make envs."""
-
-    category: str
-    obs_mode: str = "state"
-    backend: str = "physx_cpu"
-    object_ids: list[str] | None = None
-    env_kwargs: dict = dataclasses.field(default_factory=dict)
-    rollout: str = "lean"
-    """physx_cpu: "lean" (in-process batched lean steps, `tasks.lean`) or "gym" (ManiSkill's env.step,
-    one worker process per env); both give the same numbers (tests/test_lean.py)."""
-    workers: int = 1
-    """physx_cpu lean rollouts: processes the envs are split over (the job's cores)."""
-
-    def __post_init__(self) -> None:
-        self.env_id = env_id_for(self.category)
-        if self.rollout not in ROLLOUTS:
-            raise unknown_choice("rollout", self.rollout, ROLLOUTS)
-        if int(self.workers) < 1:
-            raise IladBenchError(f"workers must be >= 1 (got {self.workers})")
-
-    def make(self, num_envs: int, *, split: str = "train", seed: int = 0) -> Any:
-        """Create `num_envs` parallel environments on objects of `split`."""
-        if self.backend == "physx_cpu" and self.rollout == "lean":
-            from ilad_bench.tasks.lean import LeanRelocateVecEnv
-
-            return LeanRelocateVecEnv(self.category, num_envs, split=split, object_ids=self.object_ids,
-                                      obs_mode=self.obs_mode, seed=seed, workers=self.workers, **self.env_kwargs)
-        return make_vec_env(self.category, num_envs, split=split, object_ids=self.object_ids, obs_mode=self.obs_mode,
-                            backend=self.backend, seed=seed, **self.env_kwargs)

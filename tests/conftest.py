@@ -24,6 +24,6 @@ def _isolated_outputs(tmp_path_factory: pytest.TempPathFactory) -> None:
 
 def vulkan_available() -> bool:
     """True when SAPIEN can create a render device (camera observations)."""
-    from ilad_bench.commands.doctor import vulkan_status
+    from ilad_bench.devices import vulkan_status
 
     return vulkan_status()[0]

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import torch
 
+from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger, read_metrics
 from ilad_bench.commands import run as run_cmd
 from ilad_bench.errors import IladBenchError
-from ilad_bench.harness.store import FileCheckpointStore, MetricsLogger, read_metrics
 from ilad_bench.io import read_json
 
 TESTS = Path(__file__).resolve().parent

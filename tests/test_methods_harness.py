@@ -13,8 +13,8 @@ from ilad_bench.profiles import load_profile
 
 @pytest.mark.slow
 def test_builtin_methods_run_through_the_harness(tmp_path: Path) -> None:
+    from ilad_bench.checkpoints import FileCheckpointStore
     from ilad_bench.harness.job import Job, run_job
-    from ilad_bench.harness.store import FileCheckpointStore
     from ilad_bench.learning.context import local_context
     from ilad_bench.tasks import RelocateTaskFactory
 

@@ -13,7 +13,7 @@ import torch
 from ilad_bench.errors import IladBenchError
 from ilad_bench.io import read_json
 from ilad_bench.tasks.agents import floating_allegro as fa
-from ilad_bench.tasks.bench_control import INTERFACES, BenchControlConfig, NoisyAgent, measure, oracle_episodes, write
+from ilad_bench.bench.control import INTERFACES, BenchControlConfig, NoisyAgent, measure, oracle_episodes, write
 from ilad_bench.tasks.oracle import OracleConfig, RelocateOracle, object_box
 
 CATEGORIES = ("bottle", "remote", "mug", "can", "camera")
@@ -120,7 +120,7 @@ def test_bench_control_table_shape(tmp_path: Path) -> None:
 def test_bench_control_is_listed() -> None:
     from ilad_bench.commands.bench import BENCHMARKS
 
-    assert BENCHMARKS["control"][0] == "ilad_bench.tasks.bench_control:main"
+    assert BENCHMARKS["control"][0] == "ilad_bench.bench.control:main"
 
 
 @pytest.mark.slow

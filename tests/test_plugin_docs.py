@@ -41,7 +41,7 @@ def test_methods_name_prints_fields_types_defaults_docstrings(capsys: pytest.Cap
 
 def test_methods_name_for_a_method_without_profile_sections(capsys: pytest.CaptureFixture[str]) -> None:
     out = run_cli(["methods", "scripted"], capsys)
-    assert re.search(r"^  smoke\s+no section: the defaults$", out, re.M), out
+    assert re.search(r"^  smoke\s+no settings: the defaults$", out, re.M), out
     assert "needs demos (default config): no" in out
 
 

@@ -81,8 +81,66 @@ def test_method_config_checks_fields_and_types() -> None:
     prof = load_profile("smoke", ["method.m.iterations=3", "method.m.lr=1", "method.m.hidden=[8]"])
     cfg = method_config(_Cfg, prof, "m")
     assert cfg == _Cfg(iterations=3, lr=1.0, hidden=(8,))
-    assert method_config(_Cfg, prof, "other") == _Cfg()
+    # another method (a plugin) with an `iterations` field gets smoke's shared [methods] value
+    assert method_config(_Cfg, prof, "other") == _Cfg(iterations=load_profile("smoke")["methods"]["iterations"])
     with pytest.raises(IladBenchError, match="its fields: hidden, iterations, lr"):
         method_config(_Cfg, load_profile("smoke", ["method.m.iters=3"]), "m")
     with pytest.raises(IladBenchError, match="expected int"):
         method_config(_Cfg, load_profile("smoke", ["method.m.iterations=0.5"]), "m")
+
+
+def test_shared_method_settings_reach_every_method_with_the_field(tmp_path) -> None:
+    path = tmp_path / "mine.toml"
+    path.write_text('extends = "smoke"\n[methods]\niterations = 7\nlr = 0.5\n[method.m]\nlr = 0.25\n')
+    prof = load_profile(str(path))
+    assert prof["profile"] == "mine" and prof["harness"] == load_profile("smoke")["harness"]  # the base's sections
+    assert method_config(_Cfg, prof, "m") == _Cfg(iterations=7, lr=0.25)  # its own section wins
+    assert method_config(_Cfg, prof, "p") == _Cfg(iterations=7, lr=0.5)
+    fields = {f.name for f in dataclasses.fields(_Cfg)}
+    view = for_method(prof, "m", fields)
+    assert view["method"] == {"m": {"iterations": 7, "lr": 0.25}} and "methods" not in view
+    # the same settings written in the method's own section: the same view (so the same hashes)
+    same = tmp_path / "same.toml"
+    same.write_text('extends = "smoke"\n[methods]\n[method.m]\niterations = 7\nlr = 0.25\n')
+    assert for_method(load_profile(str(same)), "m", fields)["method"] == view["method"]
+    # a keyword the method does not have is not given to it
+    assert "pointnet_widths" not in for_method(load_profile("smoke"), "m", fields)["method"].get("m", {})
+    # --set methods.k wins over every method's own section and reaches each job's view
+    over = load_profile(str(path), ["methods.lr=2"])
+    assert method_config(_Cfg, over, "m").lr == 2.0 and method_config(_Cfg, over, "p").lr == 2.0
+    assert for_method(over, "m", fields)["overrides"] == ["methods.lr=2"]
+    assert for_method(over, "rl", {"iterations"})["overrides"] == []  # not a field of that method
+    with pytest.raises(IladBenchError, match="expected float"):
+        load_profile(str(path), ["methods.lr=fast"])
+
+
+def test_a_shared_setting_no_method_has_is_refused() -> None:
+    from ilad_bench.profiles import check_shared_overrides
+
+    check_shared_overrides(load_profile("quick", ["methods.iterations=5"]), {"iterations", "lr"})
+    with pytest.raises(IladBenchError, match="no method being run has a field 'iteratons'"):
+        check_shared_overrides(load_profile("quick", ["methods.iteratons=5"]), {"iterations", "lr"})
+
+
+def test_extends_merges_tables_and_refuses_cycles(tmp_path) -> None:
+    cpu, quick = load_profile("cpu"), load_profile("quick")
+    assert cpu["task"] == quick["task"] and cpu["demos"] == quick["demos"]
+    assert cpu["harness"]["eval_every"] != quick["harness"]["eval_every"]
+    assert cpu["harness"]["eval_trials"] == quick["harness"]["eval_trials"]  # merged key by key
+    assert cpu["methods"]["iterations"] > quick["methods"]["iterations"]
+    assert cpu["methods"]["pointnet_widths"] == quick["methods"]["pointnet_widths"]
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text(f'extends = "{b}"\n')
+    b.write_text(f'extends = "{a}"\n')
+    with pytest.raises(IladBenchError, match="extends itself"):
+        load_profile(str(a))
+
+
+@pytest.mark.parametrize("name", ["smoke", "quick", "cpu", "paper"])
+def test_shipped_shared_settings_are_fields_of_a_builtin_method(name: str) -> None:
+    from ilad_bench.methods import load_method
+
+    fields = set()
+    for m in ("rl", "rl_pc", "dapg_pc", "ilad", "scripted"):
+        fields |= {f.name for f in dataclasses.fields(load_method(m).config_cls)}
+    assert set(load_profile(name)["methods"]) <= fields

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 from filelock import FileLock
 
+from ilad_bench.checkpoints import read_metrics
 from ilad_bench.commands import eval as eval_cmd, run as run_cmd
 from ilad_bench.errors import IladBenchError
 from ilad_bench.harness.job import _run_job
-from ilad_bench.harness.store import read_metrics
 from ilad_bench.io import read_json
 
 TESTS = Path(__file__).resolve().parent

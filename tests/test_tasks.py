@@ -319,7 +319,7 @@ def test_tasks_list_cli(capsys) -> None:
 
 
 def test_gpu_check_dry_run_runs_on_cpu() -> None:
-    from ilad_bench.tasks.gpu_check import main
+    from ilad_bench.bench.gpu_tasks import main
 
     assert main(["--dry-run", "--category", "can", "--num-objects", "1", "--steps", "3"]) == 0
 

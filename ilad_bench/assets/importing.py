@@ -32,14 +32,12 @@ import trimesh
 
 from ilad_bench import paths
 from ilad_bench.assets.categories import CATEGORIES, build_spec, category_spec, check_category, spec_file
-from ilad_bench.assets.processing import make_watertight, up_rotation
+from ilad_bench.assets.processing import MESH_SUFFIXES, load_mesh_file, make_watertight, up_rotation
 from ilad_bench.assets.splits import read_manifest
 from ilad_bench.assets.store import (ObjectAsset, Recipe, build_many, build_object, object_dir, read_registry,
                                     register_import)
 from ilad_bench.errors import IladBenchError
 from ilad_bench.io import atomic_path, sha256_file
-
-MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
 
 #: candidate units of an imported file: name -> metres per file unit
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
@@ -62,26 +60,6 @@ Y_UP_OFTEN = (".obj",)
 #: `detect_up` changes its reading only when the other reading is this many times closer to the
 #: category's height/width proportion
 UP_MARGIN = 1.5
-
-
-def load_mesh_file(path: Path, scale: float = 1.0, up: str = "z") -> trimesh.Trimesh:
-    """Load a mesh file as one mesh (scene parts merged, their transforms applied), rotate its up
-    axis to +z and scale it to metres."""
-    path = Path(path)
-    if path.suffix.lower() not in MESH_SUFFIXES:
-        raise IladBenchError(f"{path}: unsupported mesh format {path.suffix!r}; use one of {', '.join(MESH_SUFFIXES)}")
-    try:
-        loaded = trimesh.load(path, force="mesh", process=False)
-    except Exception as e:  # noqa: BLE001 - the loaders raise many kinds
-        raise IladBenchError(f"{path}: could not read the mesh ({type(e).__name__}: {e})") from e
-    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-        raise IladBenchError(f"{path}: the mesh is empty (no faces); check the file exports geometry")
-    mesh = loaded.copy()
-    mesh.apply_transform(up_rotation(up))
-    if not (scale > 0 and math.isfinite(scale)):
-        raise IladBenchError(f"--scale must be a positive number, got {scale}")
-    mesh.apply_scale(scale)
-    return mesh
 
 
 def guess_scale(largest_extent: float, category: str) -> tuple[float, str]:

@@ -1,6 +1,7 @@
 """Mesh processing for every object, procedural or imported: watertight repair (or a voxel
 remesh when repair fails), upright pose with the base at z = 0 and centred in x-y, mass
-properties from the mesh, CoACD convex decomposition, surface samples with normals, thumbnail.
+properties from the mesh, CoACD convex decomposition, surface samples with normals, thumbnail;
+and reading a mesh file (`load_mesh_file`, for imports and the rebuild of imported objects).
 
 Each function here is a pure step (mesh in, result out); caching lives in `ilad_bench.assets.store`.
 """
@@ -8,7 +9,9 @@ Each function here is a pure step (mesh in, result out); caching lives in `ilad_
 from __future__ import annotations
 
 import io
+import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -180,6 +183,30 @@ def up_rotation(up: str) -> np.ndarray:
     if up not in vecs:
         raise IladBenchError(f"unknown up axis {up!r}; use one of {', '.join(vecs)}")
     return trimesh.geometry.align_vectors(np.array(vecs[up], float), np.array([0.0, 0.0, 1.0]))
+
+
+#: mesh file formats `load_mesh_file` reads (imports and the rebuild of imported objects)
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
+
+
+def load_mesh_file(path: Path, scale: float = 1.0, up: str = "z") -> trimesh.Trimesh:
+    """Load a mesh file as one mesh (scene parts merged, their transforms applied), rotate its up
+    axis to +z and scale it to metres."""
+    path = Path(path)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise IladBenchError(f"{path}: unsupported mesh format {path.suffix!r}; use one of {', '.join(MESH_SUFFIXES)}")
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # noqa: BLE001 - the loaders raise many kinds
+        raise IladBenchError(f"{path}: could not read the mesh ({type(e).__name__}: {e})") from e
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise IladBenchError(f"{path}: the mesh is empty (no faces); check the file exports geometry")
+    mesh = loaded.copy()
+    mesh.apply_transform(up_rotation(up))
+    if not (scale > 0 and math.isfinite(scale)):
+        raise IladBenchError(f"--scale must be a positive number, got {scale}")
+    mesh.apply_scale(scale)
+    return mesh
 
 
 # --------------------------------------------------------------------------------------------

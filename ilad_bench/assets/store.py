@@ -183,12 +183,10 @@ def _input_mesh(recipe: Recipe) -> trimesh.Trimesh:
     if inp["kind"] == "procedural":
         return generate(recipe.category, int(inp["seed"]))
     if inp["kind"] == "file":
-        from ilad_bench.assets.importing import load_mesh_file
-
         src = paths.cache_dir() / inp["file"]
         if not src.exists():
             raise IladBenchError(f"{recipe.object_id}: its source file {src} is gone; import it again")
-        return load_mesh_file(src, scale=float(inp["scale"]), up=str(inp["up"]))
+        return processing.load_mesh_file(src, scale=float(inp["scale"]), up=str(inp["up"]))
     raise IladBenchError(f"{recipe.object_id}: unknown input kind {inp['kind']!r}")
 
 

@@ -7,11 +7,11 @@ from ilad_bench.cli import dispatch
 
 #: benchmark name -> ("module:function", summary); each function takes argv.
 BENCHMARKS: dict[str, tuple[str, str]] = {
-    "assets": ("ilad_bench.assets.bench:main", "Cold build of all categories, then a warm rebuild."),
-    "env": ("ilad_bench.tasks.bench:main", "Control steps/s of the relocate task vs MuJoCo Adroit relocate."),
-    "demos": ("ilad_bench.demos.bench:main", "Grasp validity, demo reach rate, displacement, demos/hour."),
-    "methods": ("ilad_bench.learning.bench:main", "Iterations/minute per method; simulation vs learning time."),
-    "control": ("ilad_bench.tasks.bench_control:main", "Scripted oracle success/lift under action noise, hand interface v1 vs v2."),
+    "assets": ("ilad_bench.bench.assets:main", "Cold build of all categories, then a warm rebuild."),
+    "env": ("ilad_bench.bench.env:main", "Control steps/s of the relocate task vs MuJoCo Adroit relocate."),
+    "demos": ("ilad_bench.bench.demos:main", "Grasp validity, demo reach rate, displacement, demos/hour."),
+    "methods": ("ilad_bench.bench.methods:main", "Iterations/minute per method; simulation vs learning time."),
+    "control": ("ilad_bench.bench.control:main", "Scripted oracle success/lift under action noise, hand interface v1 vs v2."),
 }
 
 

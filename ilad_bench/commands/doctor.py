@@ -10,6 +10,7 @@ import sys
 import tyro
 
 from ilad_bench import paths
+from ilad_bench.devices import cuda_status, vulkan_status
 
 
 @dataclasses.dataclass
@@ -26,31 +27,6 @@ def _version(dist: str) -> str:
         return md.version(dist)
     except md.PackageNotFoundError:
         return "not installed"
-
-
-def vulkan_status() -> tuple[bool, str]:
-    """Whether SAPIEN finds a Vulkan render device, and a one-line description."""
-    try:
-        import sapien
-
-        summary = sapien.render.get_device_summary()
-    except Exception as e:  # noqa: BLE001 - any failure means no rendering
-        return False, f"unavailable ({type(e).__name__}: {e})"
-    ok = "Supported: 1" in summary or "supported: 1" in summary.lower()
-    lines = [ln.strip() for ln in summary.splitlines() if ln.strip()]
-    return ok, "; ".join(lines[:3]) if lines else "no devices"
-
-
-def cuda_status() -> tuple[bool, str]:
-    """Whether torch sees a CUDA device."""
-    try:
-        import torch
-
-        if torch.cuda.is_available():
-            return True, torch.cuda.get_device_name(0)
-        return False, "no CUDA device"
-    except Exception as e:  # noqa: BLE001
-        return False, f"unavailable ({e})"
 
 
 def cache_summary() -> dict[str, object]:

@@ -72,9 +72,9 @@ class _RecordingEnv:
 
 def main(argv: list[str]) -> int:
     """Evaluate and print the result."""
+    from ilad_bench.checkpoints import FileCheckpointStore
     from ilad_bench.harness.evaluate import evaluate
     from ilad_bench.harness.job import SPLIT_SEED_OFFSET, job_from_run_dir, make_tasks
-    from ilad_bench.harness.store import FileCheckpointStore
     from ilad_bench.io import atomic_write_json, read_json
 
     cfg = tyro.cli(EvalConfig, args=argv, prog="ilad-bench eval")
@@ -103,7 +103,7 @@ def main(argv: list[str]) -> int:
 
     import numpy as np
 
-    from ilad_bench.harness.store import MetricsLogger
+    from ilad_bench.checkpoints import MetricsLogger
 
     ctx = MethodContext(task=tasks["train"], seed=job.seed, rng=np.random.default_rng(job.seed),
                         logger=MetricsLogger(cfg.run_dir, prefix="[eval] "), checkpoints=FileCheckpointStore(cfg.run_dir),
@@ -126,7 +126,7 @@ def main(argv: list[str]) -> int:
 
 
 def _video(cfg: EvalConfig, prof: dict, mcfg: Any, job: Any, agent: Any, seed_base: int) -> None:
-    from ilad_bench.commands.doctor import vulkan_status
+    from ilad_bench.devices import vulkan_status
     from ilad_bench.harness.evaluate import evaluate
     from ilad_bench.harness.job import make_tasks
 

@@ -81,16 +81,17 @@ def config_fields(config_cls: type) -> list[dict[str, Any]]:
             for f in dataclasses.fields(config_cls) if f.init]
 
 
-def _profile_sections(method: str, has_num_demos: bool) -> dict[str, dict[str, Any] | None]:
-    """{profile: its `[method.<method>]` section (None: no section)} for the shipped profiles;
-    a `num_demos` field shows the profile's `demos.num`, which the harness sets it from."""
-    from ilad_bench.profiles import available_profiles, load_profile
+def _profile_sections(method: str, fields: set[str]) -> dict[str, dict[str, Any] | None]:
+    """{profile: the method's settings in it (`profiles.method_section`: its `[method.<method>]`
+    section over the `[methods]` keys among its config `fields`; None: neither)} for the shipped
+    profiles; a `num_demos` field shows the profile's `demos.num`, which the harness sets it from."""
+    from ilad_bench.profiles import available_profiles, load_profile, method_section
 
     out: dict[str, dict[str, Any] | None] = {}
     for p in available_profiles():
         prof = load_profile(p)
-        section = prof["method"].get(method)
-        if section is not None and has_num_demos:
+        section = method_section(prof, method, fields) or None
+        if section is not None and "num_demos" in fields:
             section = {**section, "num_demos": int(prof["demos"]["num"])}
         out[p] = None if section is None else dict(section)
     return out
@@ -131,7 +132,7 @@ def describe(ref: str) -> dict[str, Any]:
         "needs_demos": needs,
         "variant": variant,
         "fields": fields,
-        "profiles": _profile_sections(spec.name, any(f["name"] == "num_demos" for f in fields)),
+        "profiles": _profile_sections(spec.name, {f["name"] for f in fields}),
     }
 
 
@@ -154,7 +155,7 @@ def _print_description(d: dict[str, Any]) -> None:
     print(f"\nprofiles ([method.{name}] sections; a profile without one runs the method with the defaults above):")
     width = max((len(p) for p in d["profiles"]), default=0)
     for p, section in d["profiles"].items():
-        text = "no section: the defaults" if section is None else (" ".join(f"{k}={v!r}" for k, v in section.items()) or "empty section: the defaults")
+        text = "no settings: the defaults" if section is None else (" ".join(f"{k}={v!r}" for k, v in section.items()) or "empty section: the defaults")
         print(f"  {p.ljust(width)}  {text}")
 
 

@@ -64,7 +64,7 @@ def make_jobs(cfg: RunConfig, command: str = "") -> list:
     overrides of methods the run does not include, and every method's resolved config
     (`build_config`: fields, types, the config's own `validate()`)."""
     from ilad_bench.harness.job import Job, build_config, check_categories, resolve_method
-    from ilad_bench.profiles import check_harness_sections, check_method_overrides, for_method, load_profile
+    from ilad_bench.profiles import check_harness_sections, check_method_overrides, check_shared_overrides, for_method, load_profile
 
     overrides = list(cfg.set)
     if cfg.demos is not None:
@@ -77,10 +77,12 @@ def make_jobs(cfg: RunConfig, command: str = "") -> list:
         raise IladBenchError("no seeds: give --seeds N (N >= 1) or --seed S ...")
     specs = {m: resolve_method(m) for m in cfg.method}
     check_method_overrides(prof, list(dict.fromkeys(spec.name for spec in specs.values())))
+    fields = {m: {f.name for f in dataclasses.fields(spec.config_cls)} for m, spec in specs.items()}
+    check_shared_overrides(prof, set().union(*fields.values()))
     scoped = {}
     for m, spec in specs.items():
         build_config(spec, prof)  # fail fast: unknown fields, wrong types, values the method cannot use
-        scoped[m] = for_method(prof, spec.name)  # each job sees only its own method's settings
+        scoped[m] = for_method(prof, spec.name, fields[m])  # each job sees only its own method's settings
     out = cfg.out if cfg.out is not None else paths.runs_dir() / prof["profile"]
     # seed-major order: the first jobs of a sweep cover every method
     return [Job(method=m, category=c, seed=s, profile=scoped[m], out=str(Path(out).resolve()), command=command)

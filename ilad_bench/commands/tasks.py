@@ -79,7 +79,7 @@ def render_rollout(cfg: RenderConfig) -> Path:
 
     import ilad_bench.tasks  # noqa: F401
     from ilad_bench import io
-    from ilad_bench.commands.doctor import vulkan_status
+    from ilad_bench.devices import vulkan_status
     from ilad_bench.tasks.relocate import CATEGORY_ENV_IDS, GENERIC_ENV_ID
     from ilad_bench.tasks.scripted import ScriptedGrasp
 

@@ -2,7 +2,7 @@
 the leaderboard. The harness, not the method, owns seeds, run folders, evaluation and tables.
 
     job.py          one (method, variant, category, seed) job in its run folder; resume logic
-    store.py        the production CheckpointStore and Logger handed to methods
+    common.py       the result file name, folder slugs, the hashed view of a config (shared)
     evaluate.py     the evaluation protocol (fixed seeds, deterministic actions)
     executors.py    local process pool and Ray
     results.py      reading finished results (skipping partial/corrupt folders)
@@ -10,4 +10,6 @@ the leaderboard. The harness, not the method, owns seeds, run folders, evaluatio
     curves.py       learning curves (Fig. 5)
     leaderboard.py  committed results files, schema, README
     provenance.py   git revision, versions, machine, asset and demo hashes
+
+The CheckpointStore and Logger a job hands its method are `ilad_bench.checkpoints`.
 """

@@ -11,7 +11,8 @@ from concurrent.futures import as_completed
 from typing import Any
 
 from ilad_bench.errors import IladBenchError
-from ilad_bench.harness.job import Job, _fmt_s, run_job
+from ilad_bench.harness.common import fmt_s
+from ilad_bench.harness.job import Job, run_job
 from ilad_bench.procs import worker_pool
 
 EXECUTORS = ("local", "ray")
@@ -41,12 +42,12 @@ class SweepProgress:
         elapsed = time.monotonic() - self.t0
         left = ""
         if ran and finished < self.total:
-            left = f", ~{_fmt_s(elapsed / ran * (self.total - finished))} left"
+            left = f", ~{fmt_s(elapsed / ran * (self.total - finished))} left"
         extra = f" success_at_end {res['success_at_end']:.2f}" if "success_at_end" in res else ""
         if status == "failed":
             extra = f" FAILED: {res.get('error')}"
         print(f"[jobs {finished}/{self.total}: {self.done} done, {self.skipped} skipped, {self.failed} failed; "
-              f"{_fmt_s(elapsed)} elapsed{left}] {res.get('job')} {status}{extra}", file=self.stream, flush=True)
+              f"{fmt_s(elapsed)} elapsed{left}] {res.get('job')} {status}{extra}", file=self.stream, flush=True)
 
 
 def default_workers() -> int:

@@ -18,7 +18,6 @@ import dataclasses
 import importlib
 import math
 import random
-import re
 import sys
 import time
 import traceback
@@ -29,18 +28,18 @@ import numpy as np
 
 from ilad_bench import paths
 from ilad_bench.api import Agent, MethodContext, MethodSpec
+from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.harness import provenance
+from ilad_bench.harness.common import NEW_DEFAULTS, RESULT_FILE, fmt_s, settings_view, slug
 from ilad_bench.harness.evaluate import evaluate
-from ilad_bench.harness.store import FileCheckpointStore, MetricsLogger
 from ilad_bench.io import atomic_write_json, atomic_write_text, hash_json, read_json
-from ilad_bench.profiles import for_method, method_config
+from ilad_bench.profiles import method_config
 
 #: Table names of the built-in methods (paper Tab. 1); a plugin is shown by its name.
 DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD", "scripted": "Scripted oracle (ceiling)"}
 #: The paper's demo settings; runs with other demo settings carry them in their label.
 PAPER_DEMOS = {"num": 100, "planner": "cem", "grasp_pose": True, "delta": 0.06}
-RESULT_FILE = "eval_test.json"
 SPLIT_SEED_OFFSET = {"test": 0, "train": 500_000}
 
 
@@ -113,12 +112,6 @@ def row_label(method: str, variant: str) -> str:
     """Table row: display name plus variant in parentheses, e.g. "ILAD (T=20, large)"."""
     name = DISPLAY_NAMES.get(method, method)
     return f"{name} ({variant})" if variant else name
-
-
-def slug(text: str) -> str:
-    """Folder-safe form of a variant label ("T=20, large" -> "t20-large")."""
-    text = text.replace("=", "").replace("'", "p").replace("/", "")
-    return re.sub(r"[^a-z0-9.]+", "-", text.lower()).strip("-")
 
 
 @dataclasses.dataclass
@@ -370,7 +363,7 @@ class _Progress:
         total = f"/{self.total}" if self.total else ""
         eta = ""
         if self.total and rate > 0:
-            eta = f"  left ~{_fmt_s((self.total - it - 1) / rate)}"
+            eta = f"  left ~{fmt_s((self.total - it - 1) / rate)}"
         succ = "" if self.success is None else f"  train success {self.success:.2f}"
         # iteration `it` counts from 0: it + 1 iterations are done
         self.logger.info(f"iteration {it + 1}{total}  {rate * 60:.1f} it/min{succ}{eta}")
@@ -390,19 +383,9 @@ def _rng_preserved() -> Iterator[None]:
             random.setstate(py_state)
 
 
-def _fmt_s(s: float) -> str:
-    s = max(0, int(s))
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
-
-
 #: Settings that change how a job runs but not its result; left out of the config hash.
 NOT_HASHED = {"harness": ("progress_every_s", "torch_threads", "keep_checkpoints", "cores_per_job"), "demos": ("workers",),
               "task": ("rollout",)}
-
-
-#: Settings added after results existed, with the value every earlier run had: left out of the
-#: hashes at that value, so earlier run folders and leaderboard rows keep theirs.
-NEW_DEFAULTS = {"demos": {"execute": "best"}}
 
 
 def hand_interface() -> dict[str, Any]:
@@ -412,18 +395,6 @@ def hand_interface() -> dict[str, Any]:
     from ilad_bench.tasks.agents import floating_allegro as fa
 
     return fa.interface_key(fa.CONTROL_MODE)
-
-
-def settings_view(config: dict[str, Any]) -> dict[str, Any]:
-    """A run's resolved config as the hashes see it: the profile cut to the run's own method
-    (`profiles.for_method`; earlier runs stored every method's section) and the `NEW_DEFAULTS`
-    left out at their default value."""
-    prof = for_method(config["profile"], config["method"])
-    for section, defaults in NEW_DEFAULTS.items():
-        for k, v in defaults.items():
-            if prof.get(section, {}).get(k, v) == v:
-                prof.get(section, {}).pop(k, None)
-    return {**{k: v for k, v in config.items() if k != "config_hash"}, "profile": prof}
 
 
 def _result_relevant(config: dict[str, Any]) -> dict[str, Any]:
@@ -674,7 +645,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         atomic_write_json(run_dir / RESULT_FILE, result)
         lifted = "" if res.get("lifted_at_end") is None else f", lifted_at_end {res['lifted_at_end']:.2f}"
         logger.info(f"done: test success_at_end {res['success_at_end']:.2f}, success_once {res['success_once']:.2f}{lifted} "
-                    f"({res['trials']} trials, train {_fmt_s(train_wall)})")
+                    f"({res['trials']} trials, train {fmt_s(train_wall)})")
     finally:
         logger.close()
     return {**summary, "status": "done", "success_at_end": result["success_at_end"], "train_wall_s": train_wall}

@@ -14,7 +14,7 @@ from ilad_bench import paths
 from ilad_bench.errors import IladBenchError
 from ilad_bench.harness import results as results_mod
 from ilad_bench.harness import tables
-from ilad_bench.harness.job import slug
+from ilad_bench.harness.common import settings_view, slug
 from ilad_bench.io import atomic_write_json, atomic_write_text, hash_json, read_json
 
 SCHEMA_VERSION = 1
@@ -88,7 +88,6 @@ def settings_hash(run_dir: Path) -> str:
         config = read_json(Path(run_dir) / "config.json")
     except (OSError, ValueError) as e:
         raise IladBenchError(_one_line(f"{_show(Path(run_dir) / 'config.json')} unreadable: {e}")) from e
-    from ilad_bench.harness.job import settings_view
 
     try:
         view = settings_view(config)

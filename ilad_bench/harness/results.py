@@ -7,7 +7,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from ilad_bench.harness.job import RESULT_FILE
+from ilad_bench.harness.common import RESULT_FILE
 from ilad_bench.io import read_json
 from ilad_bench.profiles import profile_label
 

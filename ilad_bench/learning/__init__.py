@@ -3,5 +3,6 @@ a Gaussian MLP policy with an optional PointNet encoder, and behaviour cloning (
 
 Modules: `networks` (PointNet, policy, baseline), `gae`, `npg` (CG, Fisher-vector product, KL
 step), `bc` (pre-training, joint learning), `rollout` (seeded batched rollouts), `demos` (demo
-tensors, lambda schedules), `trainer` (the loop all four methods share), `bench`.
+tensors, lambda schedules), `trainer` (the loop all four methods share), `context` (a local
+`MethodContext`), `scripted` (stand-in demos). Its benchmark is `ilad_bench.bench.methods`.
 """

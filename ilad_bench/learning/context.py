@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from ilad_bench.api import Agent, DemoDataset, MethodContext, TaskFactory
-from ilad_bench.harness.store import FileCheckpointStore
+from ilad_bench.checkpoints import FileCheckpointStore
 
 
 class ListLogger:

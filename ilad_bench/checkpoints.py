@@ -1,4 +1,6 @@
-"""The production CheckpointStore and Logger a job hands its method (`ilad_bench.api`).
+"""The production CheckpointStore and Logger a job hands its method (`ilad_bench.api`); low in the
+stack (docs/architecture.md, "Layers") because the harness and the learning core's
+`local_context` both write run folders with them.
 
 Checkpoints are `checkpoints/ckpt_<iteration>.pt`, each written atomically, where `iteration`
 is the number of finished iterations: a method reports iteration k (counting from 0) with

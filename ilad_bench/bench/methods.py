@@ -136,7 +136,7 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
             "num_envs": mcfg.num_envs,
         }
     if cfg.rates:
-        from ilad_bench.tasks.bench import step_rates
+        from ilad_bench.bench.env import step_rates
 
         out["step_rates"] = step_rates(cfg.category, task.object_ids, num_envs=4)
     return out

@@ -1,8 +1,8 @@
 """GPU check of demo generation (issue 4), for a machine with a CUDA GPU; run by
 `scripts/gpu_check.sh` after the task checks, or alone:
 
-    python -m ilad_bench.demos.gpu_check --attempts 2            # physx_cuda candidates
-    python -m ilad_bench.demos.gpu_check --attempts 1 --dry-run  # the same code on one physx_cpu scene
+    python -m ilad_bench.bench.gpu_demos --attempts 2            # physx_cuda candidates
+    python -m ilad_bench.bench.gpu_demos --attempts 1 --dry-run  # the same code on one physx_cpu scene
 
 First compares the batched GPU rollout of a few candidates from a reset state (hand in free
 space) with the CPU rollout of the same candidates (keypoints should agree to a few mm: same

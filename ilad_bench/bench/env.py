@@ -226,7 +226,7 @@ def main(argv: list[str]) -> int:
         timer.close()
     if cfg.sweep:  # what each physics variant does to the task's ceiling (the scripted oracle)
         from ilad_bench.tasks.agents.floating_allegro import CONTROL_MODE
-        from ilad_bench.tasks.bench_control import object_subset, oracle_episodes
+        from ilad_bench.bench.control import object_subset, oracle_episodes
 
         ids = object_subset(cfg.category, "train", 10)
         for name, phys in SWEEP.items():
@@ -239,7 +239,7 @@ def main(argv: list[str]) -> int:
                       (f"ours, oracle, lean step ({cfg.lean_envs} envs, 1 process)", "lean_steps_per_s"),
                       ("ours, oracle, physics only (PhysX substeps)", "physics_steps_per_s")):
         rows[name] = dict(steps_per_s=rates[key], sim_s_per_s=rates[key] / hz, control_hz=hz)
-    from ilad_bench.commands.doctor import vulkan_status
+    from ilad_bench.devices import vulkan_status
 
     if vulkan_status()[0]:
         pc = TaskTimer(cfg.category, cfg.object_id, obs_mode="pointcloud", max_steps=cfg.pointcloud_steps)

@@ -1,0 +1,42 @@
+"""Small pieces of the run-folder conventions that `job`, `results`, `leaderboard` and
+`executors` share: the result file's name, the folder form of a variant label, the view of a
+resolved config the hashes see, and how durations are printed. Kept apart from `job` so reading
+results or printing progress does not import the job machinery."""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+from ilad_bench.profiles import for_method
+
+#: The final result of a job, written last and atomically: its presence means done.
+RESULT_FILE = "eval_test.json"
+
+#: Settings added after results existed, with the value every earlier run had: left out of the
+#: hashes at that value, so earlier run folders and leaderboard rows keep theirs.
+NEW_DEFAULTS = {"demos": {"execute": "best"}}
+
+
+def slug(text: str) -> str:
+    """Folder-safe form of a variant label ("T=20, large" -> "t20-large")."""
+    text = text.replace("=", "").replace("'", "p").replace("/", "")
+    return re.sub(r"[^a-z0-9.]+", "-", text.lower()).strip("-")
+
+
+def settings_view(config: dict[str, Any]) -> dict[str, Any]:
+    """A run's resolved config as the hashes see it: the profile cut to the run's own method
+    (`profiles.for_method`; earlier runs stored every method's section) and the `NEW_DEFAULTS`
+    left out at their default value."""
+    prof = for_method(config["profile"], config["method"])
+    for section, defaults in NEW_DEFAULTS.items():
+        for k, v in defaults.items():
+            if prof.get(section, {}).get(k, v) == v:
+                prof.get(section, {}).pop(k, None)
+    return {**{k: v for k, v in config.items() if k != "config_hash"}, "profile": prof}
+
+
+def fmt_s(s: float) -> str:
+    """A duration for progress lines: "4m07s", or "1h02m" from an hour on."""
+    s = max(0, int(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
