@@ -519,3 +519,26 @@ def test_damaged_dataset_is_repaired_to_the_same_content(smoke, tmp_path):
         f.truncate(100)
     final.unlink()
     assert sha256_file(generate(smoke["spec"], out=tmp_path, progress=False)) == want
+
+
+@pytest.mark.slow
+def test_maniskills_own_replay_tool_replays_a_dataset(smoke, tmp_path):
+    """The dataset records its task as "ilad_bench.tasks:<EnvId>", which gymnasium resolves by
+    importing the module: ManiSkill's replay_trajectory needs nothing of the suite's."""
+    import shutil
+    import subprocess
+    import sys
+
+    from ilad_bench.demos import load_dataset
+
+    info = json.loads(smoke["path"].with_suffix(".json").read_text())["env_info"]
+    assert info["env_id"] == "ilad_bench.tasks:ILADRelocateBottle-v1"
+    assert load_dataset(smoke["path"]).env_id == "ILADRelocateBottle-v1"  # the registered id
+    copy = tmp_path / smoke["path"].name
+    shutil.copy(smoke["path"], copy)
+    shutil.copy(smoke["path"].with_suffix(".json"), copy.with_suffix(".json"))
+    out = subprocess.run([sys.executable, "-m", "mani_skill.trajectory.replay_trajectory", "--traj-path", str(copy),
+                          "--allow-failure"], capture_output=True, text=True, timeout=600,
+                         env={**os.environ, "MS_SKIP_ASSET_DOWNLOAD_PROMPT": "1"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "Replayed 2 episodes" in out.stdout + out.stderr

@@ -59,6 +59,22 @@ def state_at(group: h5py.Group, index: int) -> dict[str, Any]:
     return {k: state_at(v, index) if isinstance(v, h5py.Group) else torch.as_tensor(np.asarray(v[index])[None]) for k, v in group.items()}
 
 
+#: Module that registers the suite's tasks: datasets record their task as "module:EnvId"
+#: (gymnasium imports the module before making the env), so ManiSkill's own
+#: `python -m mani_skill.trajectory.replay_trajectory --traj-path FILE.h5` finds the task.
+TASKS_MODULE = "ilad_bench.tasks"
+
+
+def recorded_env_id(env_id: str) -> str:
+    """How a dataset records the task `env_id`: `ilad_bench.tasks:ILADRelocateCan-v1`."""
+    return f"{TASKS_MODULE}:{task_env_id(env_id)}"
+
+
+def task_env_id(env_id: str) -> str:
+    """The registered id of a recorded task (datasets made before session 6 record it bare)."""
+    return env_id.rpartition(":")[2]
+
+
 def write_part(path: Path, episode: dict[str, Any], arrays: dict[str, Any], env_info: dict[str, Any]) -> None:
     """One demo as a single-trajectory dataset (`traj_0`), atomically (.h5 then .json)."""
     with atomic_path(path) as tmp:
@@ -98,7 +114,7 @@ class Dataset:
     @property
     def env_id(self) -> str:
         """The task the demos were recorded in."""
-        return self.info["env_info"]["env_id"]
+        return task_env_id(self.info["env_info"]["env_id"])
 
     @property
     def meta(self) -> dict[str, Any]:
@@ -134,7 +150,7 @@ def load_dataset(path: str | Path, env_id: str | None = None) -> Dataset:
         raise IladBenchError(f"demo dataset metadata {js_path} is missing or corrupt ({e}); regenerate with `ilad-bench demos generate`") from e
     if "env_info" not in info or "episodes" not in info:
         raise IladBenchError(f"{js_path} is not a ManiSkill trajectory JSON (no env_info/episodes)")
-    if env_id is not None and info["env_info"].get("env_id") != env_id:
+    if env_id is not None and task_env_id(str(info["env_info"].get("env_id"))) != task_env_id(env_id):
         raise IladBenchError(
             f"{path} was made for task {info['env_info'].get('env_id')!r}, not {env_id!r}; generate demos for this task with `ilad-bench demos generate`"
         )

@@ -304,10 +304,11 @@ class DemoWorker:
 
     def env_info(self) -> dict[str, Any]:
         """ManiSkill's `env_info` of the recorded task."""
+        from ilad_bench.demos.dataset import recorded_env_id
         from ilad_bench.demos.sim import task_env_kwargs
 
         return {
-            "env_id": self.env.unwrapped.spec.id,
+            "env_id": recorded_env_id(self.env.unwrapped.spec.id),
             "env_kwargs": task_env_kwargs(self.ids, self.spec.split),
             "max_episode_steps": self.max_episode_steps,
         }

@@ -1,6 +1,8 @@
 """`python -m ilad_bench.demos.replay --traj-path FILE.h5 [...]`: ManiSkill's
-`replay_trajectory` (same arguments) with the suite's relocate tasks registered, since a plain
-`python -m mani_skill.trajectory.replay_trajectory` does not import them."""
+`replay_trajectory` (same arguments) with the suite's relocate tasks registered. Datasets made
+since session 6 record their task as `ilad_bench.tasks:ILADRelocate<Category>-v1`, so the plain
+`python -m mani_skill.trajectory.replay_trajectory --traj-path FILE.h5` replays them as well;
+this wrapper is for older datasets, which record the bare id."""
 
 from __future__ import annotations
 
