@@ -55,19 +55,15 @@ from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import GPUMemoryConfig, SceneConfig, SimConfig
 
+from ilad_bench.assets.categories import CATEGORIES
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.tasks.agents import floating_allegro as fa
 from ilad_bench.tasks.objects import TABLE_FRICTION, PhysicsSettings, add_object_shapes
 from ilad_bench.tasks.pointcloud import CameraCloudConfig, object_points_from_camera, quat_rotate, transform_points
 from ilad_bench.tasks.resting import SettleConfig, resting_poses
 
-CATEGORY_ENV_IDS: dict[str, str] = {
-    "bottle": "ILADRelocateBottle-v1",
-    "remote": "ILADRelocateRemote-v1",
-    "mug": "ILADRelocateMug-v1",
-    "can": "ILADRelocateCan-v1",
-    "camera": "ILADRelocateCamera-v1",
-}
+#: One registered task per category: ILADRelocateBottle-v1, ..., ILADRelocateCamera-v1.
+CATEGORY_ENV_IDS: dict[str, str] = {c: f"ILADRelocate{c.capitalize()}-v1" for c in CATEGORIES}
 GENERIC_ENV_ID = "ILADRelocate-v1"
 MAX_EPISODE_STEPS = 100
 SUPPORTED_OBS = ("state", "pointcloud", "none")

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ilad_bench.assets.categories import CATEGORIES
 from ilad_bench.harness.results import run_dirs
 from ilad_bench.io import read_json
 
@@ -69,8 +70,7 @@ def plot(summary: dict[tuple[str, str], dict[str, np.ndarray]], out: Path) -> Pa
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cats = sorted({c for _, c in summary}, key=lambda c: ("bottle", "remote", "mug", "can", "camera").index(c)
-                  if c in ("bottle", "remote", "mug", "can", "camera") else 99)
+    cats = sorted({c for _, c in summary}, key=lambda c: CATEGORIES.index(c) if c in CATEGORIES else 99)
     fig, axes = plt.subplots(1, len(cats), figsize=(4.2 * len(cats), 3.4), squeeze=False)
     for ax, cat in zip(axes[0], cats):
         for (label, c), s in sorted(summary.items()):

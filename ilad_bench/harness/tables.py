@@ -13,9 +13,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from ilad_bench import stats
+from ilad_bench.assets.categories import CATEGORIES
 from ilad_bench.harness.results import METRICS, Result
 
-CATEGORIES = ("bottle", "remote", "mug", "can", "camera")
 TABLES = ("main", "ablation", "demo-quality", "t-sweep")
 FORMATS = ("markdown", "latex", "csv")
 MISSING = "—"
