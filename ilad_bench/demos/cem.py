@@ -33,6 +33,7 @@ from typing import Callable, Protocol
 import numpy as np
 import torch
 
+from ilad_bench.demos.defaults import PAPER_DELTA
 from ilad_bench.errors import unknown_choice
 
 #: The object-motion weight lambda of the paper's objective.
@@ -59,7 +60,7 @@ class CEMConfig:
     """Floor of the refit standard deviation."""
     lam: float = LAMBDA
     """Weight of the object-motion term."""
-    delta: float = 0.06
+    delta: float = PAPER_DELTA
     """Stop when the cost of the executed state falls below this."""
     max_steps: int = 60
     """Give up (failed attempt) after this many executed actions."""

@@ -30,6 +30,7 @@ import torch
 
 from ilad_bench import paths
 from ilad_bench.demos.cem import EXECUTE, CEMConfig, CEMPlanner, grasp_cost, palm_cost
+from ilad_bench.demos.defaults import PAPER_DELTA
 from ilad_bench.demos.rrt import RRTConfig, rrt_plan, track_action
 from ilad_bench.demos.sim import CONTROL_MODE
 from ilad_bench.demos.synthesis import SynthesisConfig
@@ -97,7 +98,7 @@ class DemoSpec:
     num: int
     planner: str = "cem"
     grasp_pose: bool = True
-    delta: float = 0.06
+    delta: float = PAPER_DELTA
     profile: str = "quick"
     split: str = "train"
     seed: int = 0
@@ -153,7 +154,7 @@ class DemoSpec:
         """Planner label of the name: cem, cem-nograsp, cem-d0.1, rrt, ..."""
         s = self.planner + ("" if self.grasp_pose else "-nograsp")
         s += "" if self.execute == "best" or self.planner != "cem" else f"-{self.execute}"
-        return s + ("" if math.isclose(self.delta, 0.06) else f"-d{self.delta:g}")
+        return s + ("" if math.isclose(self.delta, PAPER_DELTA) else f"-d{self.delta:g}")
 
     @property
     def name(self) -> str:

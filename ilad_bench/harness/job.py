@@ -29,6 +29,7 @@ import numpy as np
 from ilad_bench import paths
 from ilad_bench.api import Agent, MethodContext, MethodSpec
 from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger
+from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_DELTA, PAPER_NUM_DEMOS
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.harness import provenance
 from ilad_bench.harness.common import NEW_DEFAULTS, RESULT_FILE, fmt_s, settings_view, slug
@@ -39,7 +40,7 @@ from ilad_bench.profiles import method_config
 #: Table names of the built-in methods (paper Tab. 1); a plugin is shown by its name.
 DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD", "scripted": "Scripted oracle (ceiling)"}
 #: The paper's demo settings; runs with other demo settings carry them in their label.
-PAPER_DEMOS = {"num": 100, "planner": "cem", "grasp_pose": True, "delta": 0.06}
+PAPER_DEMOS = {"num": PAPER_NUM_DEMOS, "planner": "cem", "grasp_pose": True, "delta": PAPER_DELTA}
 SPLIT_SEED_OFFSET = {"test": 0, "train": 500_000}
 
 
@@ -85,7 +86,7 @@ def demo_variant(prof: dict[str, Any], count: bool = True) -> list[str]:
     parts = []
     if not count:
         pass
-    elif d["num"] == 1000:
+    elif d["num"] == LARGE_NUM_DEMOS:
         parts.append("large")
     elif d["num"] != PAPER_DEMOS["num"]:
         parts.append(f"{d['num']} demos")

@@ -14,6 +14,7 @@ import numpy as np
 
 from ilad_bench import stats
 from ilad_bench.assets.categories import CATEGORIES
+from ilad_bench.demos.defaults import PAPER_DELTA
 from ilad_bench.harness.results import METRICS, Result
 
 TABLES = ("main", "ablation", "demo-quality", "t-sweep")
@@ -96,7 +97,7 @@ def _demo_setting(r: Result) -> tuple[str, bool, float]:
     parts = _variant_parts(r)
     planner = "rrt" if "RRT demos" in parts else "cem"
     grasp = "w/o grasp poses" not in parts
-    delta = 0.06
+    delta = PAPER_DELTA
     for p in parts:
         if p.startswith("delta="):
             delta = float(p.split("=", 1)[1])
@@ -112,7 +113,7 @@ def _t_value(r: Result) -> int | None:
 
 
 def _is_demo_ablation(r: Result) -> bool:
-    return _demo_setting(r) != ("cem", True, 0.06)
+    return _demo_setting(r) != ("cem", True, PAPER_DELTA)
 
 
 def _is_method_ablation(r: Result) -> bool:

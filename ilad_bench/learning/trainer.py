@@ -29,6 +29,7 @@ from typing import Any, Callable
 import torch
 
 from ilad_bench.api import MethodContext
+from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_NUM_DEMOS
 from ilad_bench.errors import IladBenchError, check_number
 from ilad_bench.learning.bc import BCConfig, bc_pretrain, check_bc_config, joint_learning_update
 from ilad_bench.learning.demos import DemoBatch, prepare_demos
@@ -128,7 +129,7 @@ class PointCloudPGConfig(BCConfig, PointNetConfig, PGConfig):
 class DemoPGConfig(PointCloudPGConfig):
     """PointCloudPGConfig plus the demonstrations and DAPG's demo weight lambda0 * lambda1^k."""
 
-    num_demos: int = 100
+    num_demos: int = PAPER_NUM_DEMOS
     """Demo trajectories used (paper: 100; 1000 = "large"); the first N of the dataset, 0 = all.
     The harness sets it from the profile's demos.num (`--demos N`)."""
     lambda0: float = 0.1
@@ -146,7 +147,7 @@ def demos_label(num_demos: int) -> str:
     """Variant label of a demo count: "" for the paper's 100 (or 0 = all), "large" for 1000,
     else "<n> demos". (The harness sets num_demos from the profile's demos.num and adds the other
     demo settings, e.g. "RRT demos", itself.)"""
-    return "" if num_demos in (0, 100) else "large" if num_demos == 1000 else f"{num_demos} demos"
+    return "" if num_demos in (0, PAPER_NUM_DEMOS) else "large" if num_demos == LARGE_NUM_DEMOS else f"{num_demos} demos"
 
 
 @dataclasses.dataclass
