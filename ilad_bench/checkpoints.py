@@ -35,6 +35,13 @@ HARNESS_KEY = "__ilad_bench_harness__"
 _CKPT_RE = re.compile(r"^ckpt_(\d+)\.pt$")
 
 
+def append_log(run_dir: Path, message: str) -> None:
+    """Append `message` to the run folder's log.txt, after a timestamp (what `MetricsLogger.info`
+    keeps, and the harness's record of a failure)."""
+    with open(Path(run_dir) / "log.txt", "a", encoding="utf-8") as f:
+        f.write(time.strftime("%Y-%m-%dT%H:%M:%S ") + message + "\n")
+
+
 class MetricsLogger:
     """Scalars to CSV/Parquet (atomic rewrites) and TensorBoard; messages to stderr and log.txt."""
 
@@ -92,10 +99,8 @@ class MetricsLogger:
 
     def info(self, message: str) -> None:
         """Print a human message (prefixed with the job) and keep it in log.txt."""
-        line = f"{self.prefix}{message}"
-        print(line, file=sys.stderr, flush=True)
-        with open(self.run_dir / "log.txt", "a", encoding="utf-8") as f:
-            f.write(time.strftime("%Y-%m-%dT%H:%M:%S ") + message + "\n")
+        print(f"{self.prefix}{message}", file=sys.stderr, flush=True)
+        append_log(self.run_dir, message)
 
     def flush(self) -> None:
         """Rewrite metrics.csv and metrics.parquet atomically; flush TensorBoard."""

@@ -145,11 +145,16 @@ def check_harness_sections(prof: dict[str, Any]) -> None:
         raise IladBenchError("demos.planner='rrt' plans toward the target grasp: it needs demos.grasp_pose=true")
 
 
+def setting_path(item: str) -> list[str]:
+    """The dotted name of an override `section.key=value` as its parts: ["method", "rl", "iterations"]."""
+    return item.partition("=")[0].strip().split(".")
+
+
 def check_shared_overrides(prof: dict[str, Any], fields: Collection[str]) -> None:
     """Raise IladBenchError for a `methods.<key>=...` override that is a field of none of the
     run's methods (`fields`: the union of their config fields): it would change nothing."""
     for item in prof.get("overrides", []):
-        parts = item.partition("=")[0].strip().split(".")
+        parts = setting_path(item)
         if parts[0] == SHARED_METHOD_SECTION and len(parts) == 2 and parts[1] not in fields:
             raise IladBenchError(f"--set {item}: no method being run has a field {parts[1]!r}; "
                                  "see `ilad-bench methods NAME` for a method's fields")
@@ -159,7 +164,7 @@ def check_method_overrides(prof: dict[str, Any], methods: Sequence[str]) -> None
     """Raise IladBenchError for a `method.<name>.<key>=...` override of a method that is not among
     `methods` (the run's): it would change nothing, silently."""
     for item in prof.get("overrides", []):
-        parts = item.partition("=")[0].strip().split(".")
+        parts = setting_path(item)
         if parts[0] == "method" and len(parts) > 1 and parts[1] not in methods:
             raise IladBenchError(
                 f"--set {item}: method {parts[1]!r} is not being run (methods being run: {', '.join(methods)}); "
@@ -189,7 +194,7 @@ def for_method(prof: dict[str, Any], method: str, fields: Collection[str] = ()) 
     out["method"] = {method: section} if section or method in prof.get("method", {}) else {}
 
     def mine(o: str) -> bool:
-        parts = o.partition("=")[0].strip().split(".")
+        parts = setting_path(o)
         if parts[0] == "method":
             return len(parts) > 1 and parts[1] == method
         if parts[0] == SHARED_METHOD_SECTION:
@@ -218,7 +223,7 @@ def parse_value(text: str) -> Any:
 def apply_override(prof: dict[str, Any], item: str) -> None:
     """Apply one `section.key=value` (or `method.<name>.key=value`) override to `prof` in place."""
     key, sep, raw = item.partition("=")
-    parts = key.strip().split(".")
+    parts = setting_path(item)
     if not sep or len(parts) < 2 or not all(parts):
         raise IladBenchError(f"bad override {item!r}; expected section.key=value, e.g. harness.eval_trials=20")
     value = parse_value(raw.strip())

@@ -168,7 +168,7 @@ def test_the_graph_sees_the_suite() -> None:
     `from pkg import submodule` and a command table's string target."""
     imports, strings = graph()
     assert "ilad_bench.errors" in imports["ilad_bench.cli"]
-    assert "ilad_bench.tasks.relocate" in imports["ilad_bench.demos.sim"]  # inside a function
+    assert "ilad_bench.tasks.resting" in imports["ilad_bench.demos.sim"]  # inside a function (rest_index_of)
     assert "ilad_bench.paths" in imports["ilad_bench.commands.doctor"]  # from ilad_bench import paths
     assert "ilad_bench.commands.doctor" in strings["ilad_bench.cli"]
     assert "ilad_bench.bench.env" in strings["ilad_bench.commands.bench"]

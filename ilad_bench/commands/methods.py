@@ -92,8 +92,8 @@ def _profile_sections(method: str, fields: set[str]) -> dict[str, dict[str, Any]
         prof = load_profile(p)
         section = method_section(prof, method, fields) or None
         if section is not None and "num_demos" in fields:
-            section = {**section, "num_demos": int(prof["demos"]["num"])}
-        out[p] = None if section is None else dict(section)
+            section["num_demos"] = int(prof["demos"]["num"])
+        out[p] = section
     return out
 
 
@@ -152,10 +152,10 @@ def _print_description(d: dict[str, Any]) -> None:
         print(f"  {f['name']}: {f['type']} {default}")
         if f["doc"]:
             print(textwrap.indent(textwrap.fill(" ".join(f["doc"].split()), 92), "      "))
-    print(f"\nprofiles ([method.{name}] sections; a profile without one runs the method with the defaults above):")
+    print(f"\nprofiles (their [methods] keys that are fields above, under [method.{name}]; none: the defaults above):")
     width = max((len(p) for p in d["profiles"]), default=0)
     for p, section in d["profiles"].items():
-        text = "no settings: the defaults" if section is None else (" ".join(f"{k}={v!r}" for k, v in section.items()) or "empty section: the defaults")
+        text = "no settings: the defaults" if section is None else " ".join(f"{k}={v!r}" for k, v in section.items())
         print(f"  {p.ljust(width)}  {text}")
 
 

@@ -100,6 +100,27 @@ def merge_parts(parts: list[Path], out: Path, meta: dict[str, Any]) -> str:
     return digest
 
 
+def part_readable(path: Path) -> bool:
+    """Whether a part (`write_part`'s .h5 + .json) can be merged: both files open and hold one
+    trajectory."""
+    try:
+        js = read_json(path.with_suffix(".json"))
+        with h5py.File(path, "r") as f:
+            return "traj_0" in f and "actions" in f["traj_0"] and len(js["episodes"]) == 1
+    except (OSError, KeyError, TypeError, ValueError):
+        return False
+
+
+def is_intact(path: Path) -> bool:
+    """Whether a merged dataset (`merge_parts`) and its metadata exist and the .h5 matches the
+    SHA-256 its .json records (what `load_dataset` checks, as a yes or no)."""
+    try:
+        want = read_json(path.with_suffix(".json"))["ilad"]["sha256"]
+        return path.exists() and sha256_file(path) == want
+    except (OSError, KeyError, TypeError, ValueError):
+        return False
+
+
 class Dataset:
     """A demo dataset read into memory; implements `ilad_bench.api.DemoDataset`."""
 

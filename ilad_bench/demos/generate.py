@@ -588,31 +588,6 @@ def chosen_attempts(records: list[dict[str, Any]], num: int) -> list[int] | None
     return ok if len(ok) == num else None
 
 
-def _part_readable(path: Path) -> bool:
-    """Whether a part (.h5 + .json) can be merged: both files open and hold one trajectory."""
-    import h5py
-
-    from ilad_bench.io import read_json
-
-    try:
-        js = read_json(path.with_suffix(".json"))
-        with h5py.File(path, "r") as f:
-            return "traj_0" in f and "actions" in f["traj_0"] and len(js["episodes"]) == 1
-    except (OSError, KeyError, TypeError, ValueError):
-        return False
-
-
-def _final_intact(final: Path) -> bool:
-    """Whether the merged dataset and its metadata exist and the .h5 matches its recorded SHA-256."""
-    from ilad_bench.io import read_json, sha256_file
-
-    try:
-        want = read_json(final.with_suffix(".json"))["ilad"]["sha256"]
-        return final.exists() and sha256_file(final) == want
-    except (OSError, KeyError, TypeError, ValueError):
-        return False
-
-
 def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, progress: bool = True, max_attempts: int | None = None,
              rollout: str = "lean") -> Path:
     """Make (or finish, or repair) the dataset of `spec`; returns the .h5 path. Resumable:
@@ -621,12 +596,12 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
     A merged dataset that does not match its SHA-256 is re-merged from its parts; a damaged
     part is regenerated (the same attempt gives the same demo). `rollout` picks the physx_cpu
     candidate simulator (`CPU_ROLLOUTS`; "step-action" only to time the reference)."""
-    from ilad_bench.demos.dataset import merge_parts
+    from ilad_bench.demos.dataset import is_intact, merge_parts, part_readable
     from ilad_bench.io import atomic_write_json
 
     folder = dataset_dir(spec, out)
     final = folder / f"{spec.name}.h5"
-    if _final_intact(final):
+    if is_intact(final):
         return final
     if spec.backend == "physx_cuda":  # a clear error before any folder is made
         from ilad_bench.demos.sim import require_physx_gpu
@@ -638,7 +613,7 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
     log = folder / "attempts.jsonl"
     done = read_attempts(log)
     part = lambda i: parts / f"attempt-{i:05d}.h5"  # noqa: E731
-    lost = {int(r["attempt"]) for r in done if r["status"] == "ok" and not _part_readable(part(int(r["attempt"])))}
+    lost = {int(r["attempt"]) for r in done if r["status"] == "ok" and not part_readable(part(int(r["attempt"])))}
     for i in lost:  # logged ok but the part is missing or damaged: redo the attempt
         for p in (part(i), part(i).with_suffix(".json")):
             p.unlink(missing_ok=True)
@@ -682,7 +657,7 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
             from ilad_bench.procs import worker_pool
 
             with worker_pool(workers, initializer=_init_process, initargs=(spec, rollout)) as pool:
-                pending: dict[Any, int] = {}
+                pending: set[Any] = set()
                 it = iter(todo)
                 while not finished():
                     # Submit in index order; enough to finish if every pending attempt succeeds.
@@ -690,12 +665,11 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
                         i = next(it, None)
                         if i is None:
                             break
-                        pending[pool.submit(_run_in_process, i, str(parts))] = i
+                        pending.add(pool.submit(_run_in_process, i, str(parts)))
                     if not pending:
                         break
-                    ready, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                    ready, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for f in ready:
-                        del pending[f]
                         record(f.result())
                 for f in pending:  # attempts past the chosen set: not needed
                     f.cancel()

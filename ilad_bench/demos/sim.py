@@ -26,18 +26,7 @@ from ilad_bench.demos.hand_model import HandModel, wrist_to_float_qpos
 from ilad_bench.errors import IladBenchError
 
 from ilad_bench.tasks.agents.floating_allegro import CONTROL_MODE  # the demos' control mode (interface v2)
-
-
-def env_id_for(category: str) -> str:
-    """The registered relocate env id of a category."""
-    import ilad_bench.tasks  # noqa: F401  (registers the envs)
-    from ilad_bench.tasks.relocate import CATEGORY_ENV_IDS
-
-    if category not in CATEGORY_ENV_IDS:
-        from ilad_bench.errors import unknown_choice
-
-        raise unknown_choice("category", category, list(CATEGORY_ENV_IDS))
-    return CATEGORY_ENV_IDS[category]
+from ilad_bench.tasks.vec_env import env_id_for  # importing ilad_bench.tasks registers the envs
 
 
 def task_env_kwargs(object_ids: list[str], split: str, backend: str = "physx_cpu", num_envs: int = 1) -> dict[str, Any]:

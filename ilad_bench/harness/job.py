@@ -28,7 +28,7 @@ import numpy as np
 
 from ilad_bench import paths
 from ilad_bench.api import Agent, MethodContext, MethodSpec
-from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger
+from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger, append_log
 from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_DELTA, PAPER_NUM_DEMOS
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.harness import provenance
@@ -424,12 +424,14 @@ def run_job(job: Job) -> dict[str, Any]:
     ("done", "skipped" or "failed"), `run_dir` and, when finished, `success_at_end`. A failure
     is summarized in one line (`error`); its traceback goes to the run folder's log.txt and
     failed.json (`log`), and comes back as `traceback` for `run --verbose`."""
+    run_dir = None
     try:
-        return _run_job(job)
+        resolved = job.resolve()
+        run_dir = resolved[3]
+        return _run_job(job, resolved)
     except Exception as e:  # noqa: BLE001 - a failed job must not stop the sweep
-        tb = traceback.format_exc()
-        summary = {"job": job.name, "status": "failed", "error": failure_line(e), "traceback": tb}
-        log = _record_failure(job, summary)
+        summary = {"job": job.name, "status": "failed", "error": failure_line(e), "traceback": traceback.format_exc()}
+        log = None if run_dir is None else _record_failure(run_dir, job.command, summary)
         return summary if log is None else {**summary, "log": str(log)}
 
 
@@ -444,30 +446,28 @@ def failure_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {msg}{where}"
 
 
-def _record_failure(job: Job, summary: dict[str, Any]) -> Path | None:
-    """Append the failure's traceback to the job's log.txt and mark the folder with failed.json
-    (the next start of the job removes it); returns the log's path, None when the job has no
-    run folder yet (it failed before one was made: nothing to mark)."""
+def _record_failure(run_dir: Path, command: str, summary: dict[str, Any]) -> Path | None:
+    """Append the failure's traceback to the run folder's log.txt and mark the folder with
+    failed.json (the next start of the job removes it); returns the log's path, None when the
+    folder does not exist yet (the job failed before making it: nothing to mark)."""
     try:
-        run_dir = job.resolve()[3]
         if not run_dir.is_dir():
             return None
-        log = run_dir / "log.txt"
-        with open(log, "a", encoding="utf-8") as f:
-            f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} FAILED: {summary['error']}\n{summary['traceback']}")
+        append_log(run_dir, f"FAILED: {summary['error']}\n{summary['traceback'].rstrip()}")
         atomic_write_json(run_dir / FAILED_FILE, {"error": summary["error"], "traceback": summary["traceback"],
-                                                   "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "command": job.command})
-        return log
+                                                   "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "command": command})
+        return run_dir / "log.txt"
     except Exception:  # noqa: BLE001 - reporting must not hide the failure itself
         return None
 
 
-def _run_job(job: Job) -> dict[str, Any]:
+def _run_job(job: Job, resolved: tuple[MethodSpec, Any, str, Path] | None = None) -> dict[str, Any]:
     """One job under its run folder's lock (kept beside the folders, so a refused job leaves
-    nothing behind): a second `run` on a busy folder is refused, not run twice."""
+    nothing behind): a second `run` on a busy folder is refused, not run twice. `resolved`:
+    `job.resolve()`, when the caller has it."""
     from filelock import Timeout
 
-    resolved = job.resolve()
+    resolved = resolved or job.resolve()
     run_dir = resolved[3]
     rel = run_dir.relative_to(Path(job.out)) if run_dir.is_relative_to(Path(job.out)) else Path(run_dir.name)
     lock = _lock(Path(job.out) / ".locks" / ("-".join(rel.parts) + ".lock"))
