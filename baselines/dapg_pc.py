@@ -16,7 +16,7 @@ import torch
 
 from ilad_bench.api import MethodContext, MethodSpec
 from ilad_bench.learning.demos import demo_weight_schedule
-from ilad_bench.learning.trainer import DemoPGConfig, DemoTermInputs, Trainer, TrainerSpec, demos_label, load_policy_agent
+from ilad_bench.learning.trainer import DemoPGConfig, DemoTermInputs, Trainer, TrainerSpec, load_policy_agent
 
 
 @dataclasses.dataclass
@@ -53,5 +53,4 @@ METHOD = MethodSpec(
     train=train,
     load_agent=load_policy_agent,
     needs_demos=lambda cfg: True,
-    variant=lambda cfg: demos_label(cfg.num_demos),
 )

@@ -26,7 +26,7 @@ import torch
 
 from ilad_bench.api import MethodContext, MethodSpec
 from ilad_bench.learning.demos import advantage_weight_schedule, demo_weight_schedule
-from ilad_bench.learning.trainer import DemoPGConfig, DemoTermInputs, Trainer, TrainerSpec, demos_label, load_policy_agent
+from ilad_bench.learning.trainer import DemoPGConfig, DemoTermInputs, Trainer, TrainerSpec, load_policy_agent
 
 
 @dataclasses.dataclass
@@ -83,13 +83,11 @@ def train(cfg: ILADConfig, ctx: MethodContext) -> None:
 
 
 def variant(cfg: ILADConfig) -> str:
-    """Table label as in Tab. 1-2: "T=50" (the harness appends "large" for 1000 demos), "w/o JL",
-    "w/o JL, lambda0'=0"."""
+    """Table label of the method's own settings, as in Tab. 1-2: "T=50", "w/o JL", "w/o JL,
+    lambda0'=0" (the harness appends the demo settings, e.g. "large" for 1000 demos)."""
     parts = [f"T={cfg.joint_learning_interval}"] if not cfg.no_joint_learning else ["w/o JL"]
     if cfg.lambda0_prime == 0.0:
         parts.append("lambda0'=0")
-    if demos_label(cfg.num_demos):
-        parts.append(demos_label(cfg.num_demos))
     return ", ".join(parts)
 
 

@@ -33,8 +33,8 @@ def train(cfg: RLPCConfig, ctx: MethodContext) -> None:
 
 
 def variant(cfg: RLPCConfig) -> str:
-    """Table label: the joint-learning interval when it is not the paper's 50."""
-    return "" if cfg.joint_learning_interval == 50 else f"T={cfg.joint_learning_interval}"
+    """Table label of the method's own settings: the joint-learning interval, as ILAD's ("T=50")."""
+    return f"T={cfg.joint_learning_interval}"
 
 
 METHOD = MethodSpec(

@@ -149,4 +149,6 @@ class MethodSpec:
     needs_demos: Callable[[Any], bool] = lambda cfg: False
     """Whether the harness must provide demonstrations for this config."""
     variant: Callable[[Any], str] = lambda cfg: ""
-    """Label of a config's variant for tables, e.g. "T=20, large"; empty for the default."""
+    """Label of the config's own settings for table rows, e.g. "T=20" (empty: none to name). The
+    harness appends the demo settings of methods that use demos ("large", "RRT demos"); tables
+    select rows by the configs themselves, so the label is for people only."""

@@ -34,6 +34,17 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             tmp_path.unlink()
 
 
+def file_lock(path: str | os.PathLike) -> Any:
+    """The suite's one inter-process lock: an exclusive `filelock.FileLock` on `path` (its folder
+    is made). `with file_lock(p):` waits for it; `.acquire(timeout=0)` fails at once with
+    `filelock.Timeout` when another process holds it. Released when the holder exits, kill -9
+    included (flock on Unix)."""
+    from filelock import FileLock
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return FileLock(str(path))
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write `data` to `path` atomically."""
     with atomic_path(path) as tmp:

@@ -15,7 +15,8 @@ obs mode):
     and reward computed batched for all environments by the same pure functions the env uses
     (`tasks.relocate.evaluate_poses`, `state_from_info`, `dense_reward`).
 Resets, state save/restore and the camera ("pointcloud" obs mode) go through each env's own
-ManiSkill code.
+ManiSkill code. Observations are the suite's {"state", "object_pointcloud"} (`tasks.vec_env`,
+"Observations").
 
 ```python
 from ilad_bench.tasks.lean import LeanRelocateVecEnv
@@ -39,7 +40,8 @@ import numpy as np
 import torch
 
 from ilad_bench.errors import IladBenchError
-from ilad_bench.tasks.vec_env import _env_kwargs, _make_single, _slice_tree, _stack_trees, env_id_for, env_seeds
+from ilad_bench.tasks.vec_env import (SUITE_OBS_MODES, _env_kwargs, _make_suite, _slice_tree, _stack_trees, env_id_for,
+                                      env_seeds, suite_obs)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -215,8 +217,8 @@ class LeanRelocateVecEnv:
             raise IladBenchError(f"num_envs must be >= 1 (got {num_envs})")
         if workers < 1:
             raise IladBenchError(f"workers must be >= 1 (got {workers})")
-        if obs_mode not in ("state", "pointcloud"):
-            raise IladBenchError(f"unsupported obs mode {obs_mode!r}; lean rollouts support: state, pointcloud")
+        if obs_mode not in SUITE_OBS_MODES:
+            raise IladBenchError(f"unsupported obs mode {obs_mode!r}; lean rollouts support: {', '.join(SUITE_OBS_MODES)}")
         if env_kwargs.get("reward_mode", "dense") not in ("dense", "normalized_dense"):
             raise IladBenchError(f"lean rollouts compute the dense reward; got reward_mode={env_kwargs['reward_mode']!r} "
                                  "(use RelocateVecEnv for other reward modes)")
@@ -232,7 +234,7 @@ class LeanRelocateVecEnv:
         self._shards: list[_ShardClient] = []
         self._scenes: list[_Scene] = []
         if self.workers == 1:
-            self._scenes = [_Scene(_make_single(category, dict(kwargs))) for _ in range(self.num_envs)]
+            self._scenes = [_Scene(_make_suite(category, dict(kwargs))) for _ in range(self.num_envs)]
             u = self._scenes[0].u
             self.max_episode_steps = int(self._scenes[0].env.get_wrapper_attr("_max_episode_steps"))
             self.single_action_dim = int(u.single_action_space.shape[0])
@@ -338,7 +340,8 @@ class LeanRelocateVecEnv:
         else:  # the camera's cloud: each env renders its own scene
             for s in scenes:
                 s.sync()
-            points = torch.cat([u.get_obs({k: v[i:i + 1] for k, v in info.items()})["object_pointcloud"] for i, u in enumerate(us)])
+            points = torch.cat([u.get_obs({k: v[i:i + 1] for k, v in info.items()})["extra"]["object_pointcloud"]
+                                for i, u in enumerate(us)])
         reward = dense_reward(info, goal, rest)
         if self._normalized:
             reward = reward / MAX_DENSE_REWARD
@@ -387,7 +390,7 @@ class LeanRelocateVecEnv:
 
     def get_obs(self) -> dict:
         """Current observations (e.g. after `set_state`)."""
-        return _stack_trees(self._each("get_obs"))
+        return _stack_trees([suite_obs(o) for o in self._each("get_obs")])
 
     def render(self) -> Any:
         """Frames of the envs' render cameras (B, H, W, 3), after syncing the lean steps (make the

@@ -187,7 +187,7 @@ class RelocateOracle:
         """(B, 22) joint targets of this step (advances each environment's phase)."""
         state = torch.as_tensor(obs["state"]).float().cpu()
         if "object_pointcloud" not in obs:
-            raise IladBenchError("the scripted oracle needs obs['object_pointcloud'] (the task's state obs mode provides it)")
+            raise IladBenchError("the scripted oracle needs obs['object_pointcloud'] (the suite's 'state' obs mode provides it)")
         points = torch.as_tensor(obs["object_pointcloud"]).float().cpu()
         self._refresh(state, points)
         p, cfg = self.plan, self.cfg

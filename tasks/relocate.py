@@ -31,6 +31,31 @@ floor, so PhysX keeps it asleep); each reset draws one object and moves it onto 
 scene rebuild per episode (a rebuild costs as much as an episode). `cpu_pool_size` caps how many
 objects are loaded (a seeded subset).
 
+Observations (ManiSkill's conventions, so ManiSkill's wrappers and baselines run on the task):
+  * "state" (the default): a flat float32 tensor (B, STATE_DIM), layout `STATE_LAYOUT`:
+    hand qpos and qvel (22 each), palm pose and object pose (7 each, [p, q wxyz], the object's
+    position its centre of mass), goal position, palm->object, palm->goal, object->goal (3 each).
+    ManiSkill's own flattening of "state_dict" (below) without `extra.object_pointcloud`.
+  * "state_dict": ManiSkill's nested dict {"agent": {qpos, qvel}, "extra": {palm_pose,
+    object_pose, goal_pos, palm_to_object, palm_to_goal, object_to_goal, object_pointcloud}},
+    `object_pointcloud` (B, N, 3) the object's precomputed surface samples at its current pose
+    (privileged: the exact, complete surface). `flatten_state_dict` of it without
+    `object_pointcloud` (a (B, N, 3) array ManiSkill cannot flatten) is exactly "state";
+    `STATE_OBS_KEYS` maps each `STATE_LAYOUT` part to its key, `state_from_obs` concatenates them.
+  * "pointcloud": ManiSkill's point-cloud dict {"agent", "extra", "sensor_param", "sensor_data"
+    (empty: ManiSkill turns the camera images into the cloud), "pointcloud": {xyzw, rgb,
+    segmentation} (B, P, ...)} of the workspace camera (P its pixels, world frame),
+    "agent" and "extra" as in "state_dict", except that `extra.object_pointcloud` (B, N, 3) holds
+    the object's points cut out of the camera cloud by segmentation (`camera_cloud`: crop,
+    resampling to N points, noise, occlusion; `pointcloud.object_points_from_camera`). The raw
+    cloud stays for consumers that segment it themselves (the object's segmentation ids:
+    `env.unwrapped.obj.per_scene_id`).
+  * "none": an empty dict.
+Every entry of "state", "agent" and "extra" is finite: NaN set to 0, entries clamped to
++-`OBS_LIMIT` (`sanitize_obs`). The suite's methods read {"state", "object_pointcloud"} through
+`ilad_bench.tasks.vec_env`, which asks the env for "state_dict" (the suite's obs mode "state") or
+"pointcloud" and takes `state_from_obs` and `extra.object_pointcloud` (`vec_env.suite_obs`).
+
 Episode end. `evaluate()` gives `success` (object within 0.1 m of the goal, the paper's
 criterion) and `fail` (physics blow-up: a non-finite or exploding state). Only `fail` terminates
 (success is judged at the end of the episode, as in the paper), so ManiSkill's `success_at_end`
@@ -66,7 +91,8 @@ from ilad_bench.tasks.resting import SettleConfig, resting_poses
 CATEGORY_ENV_IDS: dict[str, str] = {c: f"ILADRelocate{c.capitalize()}-v1" for c in CATEGORIES}
 GENERIC_ENV_ID = "ILADRelocate-v1"
 MAX_EPISODE_STEPS = 100
-SUPPORTED_OBS = ("state", "pointcloud", "none")
+#: The env's obs modes (ManiSkill's conventions, see the module docstring); the first is the default.
+SUPPORTED_OBS = ("state", "state_dict", "pointcloud", "none")
 
 #: Goal box in the table frame (authors' code): x, y, z ranges of the object's centre of mass.
 GOAL_LOW = (-0.30, -0.15, 0.15)
@@ -91,7 +117,9 @@ MAX_JOINT_SPEED = 1000.0
 #: Maximum of the dense reward (for ManiSkill's normalized dense reward):
 #: 0.1 + 50 * 0.25 (lift, capped by the goal height) + 2 + 1 / 0.01.
 MAX_DENSE_REWARD = 0.1 + 50 * 0.25 + 2.0 + 100.0
-#: Layout of the "state" observation: (name, width), concatenated in this order.
+#: Layout of the flat state (obs mode "state", and the suite's `obs["state"]`): (name, width),
+#: concatenated in this order. It is ManiSkill's flattening order of the nested observation
+#: (`mani_skill.utils.common.flatten_state_dict` of {agent, extra}, `extra.object_pointcloud` left out).
 STATE_LAYOUT: tuple[tuple[str, int], ...] = (
     ("hand_qpos", fa.NUM_DOF),
     ("hand_qvel", fa.NUM_DOF),
@@ -103,6 +131,15 @@ STATE_LAYOUT: tuple[tuple[str, int], ...] = (
     ("object_to_goal", 3),
 )
 STATE_DIM = sum(w for _, w in STATE_LAYOUT)
+#: Where each `STATE_LAYOUT` part lies in the nested observation (obs modes "state_dict",
+#: "pointcloud"): (group, key), e.g. `obs["agent"]["qpos"]` is "hand_qpos".
+STATE_OBS_KEYS: dict[str, tuple[str, str]] = {
+    "hand_qpos": ("agent", "qpos"),
+    "hand_qvel": ("agent", "qvel"),
+    **{name: ("extra", name) for name, _ in STATE_LAYOUT[2:]},
+}
+#: Largest magnitude of an observation entry (a blown-up state is clamped to it, NaN set to 0).
+OBS_LIMIT = 1e3
 #: Parking spots of unused objects on CPU: on the floor, far from the table.
 _PARK_X0, _PARK_SPACING = 20.0, 1.0
 
@@ -131,7 +168,7 @@ class ILADRelocateEnv(BaseEnv):
         category: object category (bottle, remote, mug, can, camera).
         split: "train" or "test" objects.
         object_ids: optional subset of the split's object ids (also imported objects).
-        num_points: points of `obs["object_pointcloud"]`.
+        num_points: points N of `obs["extra"]["object_pointcloud"]` (obs modes "state_dict", "pointcloud").
         camera_cloud: crop/noise/occlusion settings of the "pointcloud" obs mode (a dict of
             `CameraCloudConfig` fields).
         camera_resolution: width = height of the workspace camera (pixels).
@@ -451,29 +488,41 @@ class ILADRelocateEnv(BaseEnv):
     # ------------------------------------------------------------------------------------------
     # observations
     def state_vector(self, info: dict | None = None) -> torch.Tensor:
-        """(B, STATE_DIM) float32 "state" observation, layout `STATE_LAYOUT` (reuses the poses
-        of `info` from `evaluate()` when given)."""
+        """(B, STATE_DIM) float32 flat state, layout `STATE_LAYOUT` (what obs mode "state"
+        returns; reuses the poses of `info` from `evaluate()` when given)."""
         info = info if info is not None and "object_pose" in info else self.evaluate()
         return state_from_info(info, self.goal_pos)
 
+    def _get_obs_agent(self) -> dict[str, torch.Tensor]:
+        """{qpos, qvel} (B, 22) of the hand, sanitized (finite, within `OBS_LIMIT`). ManiSkill's
+        default would add the controllers' state (the v2 finger filter's last command): it is not
+        part of the task's observation."""
+        robot = self.agent.robot
+        return dict(qpos=sanitize_obs(robot.get_qpos()), qvel=sanitize_obs(robot.get_qvel()))
+
+    def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
+        """The task's quantities (`task_obs_extra`: palm_pose, object_pose, goal_pos, palm_to_object,
+        palm_to_goal, object_to_goal); in obs mode "state_dict" also `object_pointcloud` (B, N, 3),
+        the object's surface samples at its pose ("pointcloud" adds the camera's object points in
+        `get_obs`)."""
+        info = info if "object_pose" in info else self.evaluate()
+        extra = task_obs_extra(info, self.goal_pos)
+        if self._obs_mode == "state_dict":
+            extra["object_pointcloud"] = sanitize_obs(self.object_pointcloud())
+        return extra
+
     def get_obs(self, info: dict | None = None, unflattened: bool = False):
-        """{"state": (B, D), "object_pointcloud": (B, N, 3)} (nothing in obs mode "none")."""
-        if self._obs_mode == "none":
-            return dict()
-        if info is None:
-            info = self.get_info()
+        """ManiSkill's observation of the obs mode (module docstring, "Observations"): "state"
+        (B, STATE_DIM); "state_dict" {agent, extra}; "pointcloud" ManiSkill's point-cloud dict with
+        `extra.object_pointcloud` (B, N, 3) cut out of the camera cloud (`camera_cloud`
+        settings); nothing in "none"."""
+        obs = super().get_obs(info, unflattened)
         if self._obs_mode == "pointcloud":
-            native = super().get_obs(info, unflattened=True)
-            pc = native["pointcloud"]
+            pc = obs["pointcloud"]
             seg_id = self.obj.per_scene_id.to(self.device)
             points, _ = object_points_from_camera(pc["xyzw"], pc["segmentation"], seg_id, self.camera_cloud,
                                                   generator=self._obs_gen)
-        else:
-            points = self.object_pointcloud()
-        points = torch.nan_to_num(points.float(), nan=0.0, posinf=0.0, neginf=0.0).clamp(-1e3, 1e3)
-        return dict(state=self.state_vector(info), object_pointcloud=points)
-
-    def _flatten_raw_obs(self, obs: Any):
+            obs["extra"]["object_pointcloud"] = sanitize_obs(points)
         return obs
 
     # ------------------------------------------------------------------------------------------
@@ -587,12 +636,46 @@ def evaluate_poses(obj_pose: torch.Tensor, goal_pos: torch.Tensor, rest_com_heig
                 touching=touching, object_pose=obj_pose, palm_pose=palm_pose, qpos=qpos, qvel=qvel)
 
 
-def state_from_info(info: dict[str, torch.Tensor], goal_pos: torch.Tensor) -> torch.Tensor:
-    """(B, STATE_DIM) "state" observation (layout `STATE_LAYOUT`) from `evaluate_poses`' output."""
+def sanitize_obs(x: torch.Tensor) -> torch.Tensor:
+    """float32 `x` with NaN and infinities set to 0 and entries clamped to +-`OBS_LIMIT` (a failed
+    environment's observation stays finite). Elementwise: sanitizing the parts of a state is
+    sanitizing their concatenation."""
+    return torch.nan_to_num(x.float(), nan=0.0, posinf=0.0, neginf=0.0).clamp(-OBS_LIMIT, OBS_LIMIT)
+
+
+def state_parts(info: dict[str, torch.Tensor], goal_pos: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The parts of the flat state by `STATE_LAYOUT` name, not sanitized, from `evaluate_poses`'
+    output: hand_qpos, hand_qvel (B, 22), palm_pose (B, 7) and object_pose (B, 7) [p, q wxyz]
+    (the object's position is its centre of mass), goal_pos (B, 3), palm_to_object, palm_to_goal,
+    object_to_goal (B, 3) differences of positions."""
     palm, obj = info["palm_pose"], info["object_pose"]
-    parts = [info["qpos"], info["qvel"], palm, obj, goal_pos,
-             obj[:, :3] - palm[:, :3], goal_pos - palm[:, :3], goal_pos - obj[:, :3]]
-    return torch.nan_to_num(torch.cat(parts, dim=1).float(), nan=0.0, posinf=0.0, neginf=0.0).clamp(-1e3, 1e3)
+    return dict(hand_qpos=info["qpos"], hand_qvel=info["qvel"], palm_pose=palm, object_pose=obj, goal_pos=goal_pos,
+                palm_to_object=obj[:, :3] - palm[:, :3], palm_to_goal=goal_pos - palm[:, :3],
+                object_to_goal=goal_pos - obj[:, :3])
+
+
+def task_obs_extra(info: dict[str, torch.Tensor], goal_pos: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The task's part of the observation (`obs["extra"]`, sanitized): the `state_parts` after
+    the hand's, in `STATE_LAYOUT` order (palm_pose, object_pose, goal_pos, palm_to_object,
+    palm_to_goal, object_to_goal)."""
+    parts = state_parts(info, goal_pos)
+    return {name: sanitize_obs(parts[name]) for name, _ in STATE_LAYOUT[2:]}
+
+
+def state_from_info(info: dict[str, torch.Tensor], goal_pos: torch.Tensor) -> torch.Tensor:
+    """(B, STATE_DIM) flat state (layout `STATE_LAYOUT`, what obs mode "state" returns) from
+    `evaluate_poses`' output (sanitized once: the same numbers as sanitizing each part)."""
+    return sanitize_obs(torch.cat(list(state_parts(info, goal_pos).values()), dim=1))
+
+
+def state_from_obs(obs: dict[str, Any]) -> Any:
+    """The flat state (layout `STATE_LAYOUT`) of a nested observation (obs modes "state_dict",
+    "pointcloud"), by `STATE_OBS_KEYS`: (B, STATE_DIM) of batched torch tensors, (STATE_DIM,) of
+    an unbatched numpy observation (`CPUGymWrapper`'s)."""
+    parts = [obs[group][key] for group, key in STATE_OBS_KEYS.values()]
+    if isinstance(parts[0], torch.Tensor):
+        return torch.cat(parts, dim=-1)
+    return np.concatenate(parts, axis=-1)
 
 
 def dense_reward(info: dict[str, torch.Tensor], goal_pos: torch.Tensor, rest_com_height: torch.Tensor) -> torch.Tensor:

@@ -14,6 +14,13 @@ obs, rew, term, trunc, info = env.step(torch.zeros(4, 22))
 snap = env.get_state(); ...; env.set_state(snap)   # restore all envs (CEM planning)
 kp = env.keypoints()                     # (4, 17, 3) hand keypoints (KEYPOINT_LINK_NAMES)
 ```
+
+Observations. The suite's methods read {"state": (B, STATE_DIM) (layout
+`relocate.STATE_LAYOUT`), "object_pointcloud": (B, N, 3)}. The suite's obs modes keep their
+meaning ("state": the object's exact surface samples; "pointcloud": the object's points cut out
+of the workspace camera's cloud); each asks the env for the ManiSkill obs mode
+`ENV_OBS_MODES[mode]` ("state_dict", "pointcloud") and `suite_obs` takes the suite's two entries
+out of its nested dict (`SuiteObservation` does so for a gym env).
 """
 
 from __future__ import annotations
@@ -21,12 +28,16 @@ from __future__ import annotations
 import os
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
 from ilad_bench.errors import IladBenchError, unknown_choice
 
 BACKENDS = ("physx_cpu", "physx_cuda")
+#: The suite's obs modes (profiles' `task.obs_mode`) -> the env's (ManiSkill) obs mode each asks for.
+ENV_OBS_MODES: dict[str, str] = {"state": "state_dict", "pointcloud": "pointcloud"}
+SUITE_OBS_MODES = tuple(ENV_OBS_MODES)
 
 
 def env_id_for(category: str) -> str:
@@ -38,8 +49,38 @@ def env_id_for(category: str) -> str:
     return CATEGORY_ENV_IDS[category]
 
 
+def suite_obs(obs: dict[str, Any]) -> dict[str, Any]:
+    """The suite's observation {"state", "object_pointcloud"} of the env's nested one (obs modes
+    "state_dict", "pointcloud"): `relocate.state_from_obs` and `extra.object_pointcloud`. Batched
+    torch in, batched torch out; an unbatched numpy observation (`CPUGymWrapper`'s) gives numpy."""
+    from ilad_bench.tasks.relocate import state_from_obs
+
+    return dict(state=state_from_obs(obs), object_pointcloud=obs["extra"]["object_pointcloud"])
+
+
+class SuiteObservation(gym.ObservationWrapper):
+    """A relocate env of obs mode "state_dict" or "pointcloud" (or a `CPUGymWrapper` of one)
+    whose reset and step return the suite's observation (`suite_obs`)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        from mani_skill.utils import common, gym_utils
+        from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
+        from gymnasium.vector.utils import batch_space
+
+        super().__init__(env)
+        base = env.unwrapped
+        if base.obs_mode not in ENV_OBS_MODES.values():
+            raise IladBenchError(f"SuiteObservation needs an env of obs mode {' or '.join(ENV_OBS_MODES.values())}; got {base.obs_mode!r}")
+        single = gym_utils.convert_observation_to_space(common.to_numpy(suite_obs(base._init_raw_obs)), unbatched=True)
+        self.observation_space = single if isinstance(env, CPUGymWrapper) else batch_space(single, n=base.num_envs)
+
+    def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
+        return suite_obs(observation)
+
+
 def _env_kwargs(obs_mode: str, split: str, object_ids: list[str] | None, backend: str, env_kwargs: dict) -> dict:
-    kw = dict(obs_mode=obs_mode, split=split, sim_backend=backend, reward_mode="dense")
+    """gym.make kwargs of the env behind the suite's obs mode `obs_mode` (`ENV_OBS_MODES`)."""
+    kw = dict(obs_mode=ENV_OBS_MODES[obs_mode], split=split, sim_backend=backend, reward_mode="dense")
     if object_ids:
         kw["object_ids"] = list(object_ids)
     if obs_mode != "pointcloud":
@@ -51,8 +92,6 @@ def _env_kwargs(obs_mode: str, split: str, object_ids: list[str] | None, backend
 def _make_single(category: str, kwargs: dict, seed: int | None = None):
     """One ManiSkill env (importable by worker processes)."""
     os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
-    import gymnasium as gym
-
     from ilad_bench.tasks.registration import register_tasks
 
     register_tasks()  # idempotent; a spawned worker has them registered already by importing this package
@@ -60,11 +99,17 @@ def _make_single(category: str, kwargs: dict, seed: int | None = None):
     return gym.make(env_id_for(category), **kwargs)
 
 
+def _make_suite(category: str, kwargs: dict) -> SuiteObservation:
+    """One ManiSkill env (`_env_kwargs`) returning the suite's observation."""
+    return SuiteObservation(_make_single(category, kwargs))
+
+
 def _make_cpu_worker(category: str, kwargs: dict):
-    """Factory of one CPU-wrapped worker env (for AsyncVectorEnv)."""
+    """Factory of one CPU-wrapped worker env (for AsyncVectorEnv), returning the suite's
+    observation (unbatched numpy, converted in the worker: only it crosses the pipe)."""
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
-    return CPUGymWrapper(_make_single(category, kwargs))
+    return SuiteObservation(CPUGymWrapper(_make_single(category, kwargs)))
 
 
 def _to_tensor_tree(x: Any) -> Any:
@@ -107,12 +152,10 @@ class RelocateVecEnv:
 
     def __init__(self, category: str, num_envs: int = 1, *, split: str = "train", object_ids: list[str] | None = None,
                  obs_mode: str = "state", backend: str = "physx_cpu", seed: int = 0, **env_kwargs: Any):
-        from ilad_bench.tasks.relocate import SUPPORTED_OBS
-
         if backend not in BACKENDS:
             raise unknown_choice("backend", backend, BACKENDS)
-        if obs_mode not in SUPPORTED_OBS or obs_mode == "none":
-            raise IladBenchError(f"unsupported obs mode {obs_mode!r}; make_vec_env supports: state, pointcloud")
+        if obs_mode not in SUITE_OBS_MODES:
+            raise IladBenchError(f"unsupported obs mode {obs_mode!r}; make_vec_env supports: {', '.join(SUITE_OBS_MODES)}")
         if num_envs < 1:
             raise IladBenchError(f"num_envs must be >= 1 (got {num_envs})")
         if backend == "physx_cuda" and not torch.cuda.is_available():
@@ -127,7 +170,6 @@ class RelocateVecEnv:
         if backend == "physx_cpu" and num_envs > 1:
             import functools
 
-            import gymnasium as gym
             from gymnasium.vector import AutoresetMode
 
             fns = [functools.partial(_make_cpu_worker, category, kwargs) for _ in range(num_envs)]
@@ -137,7 +179,7 @@ class RelocateVecEnv:
             self.single_action_dim = int(self._async.single_action_space.shape[0])
             self.device = torch.device("cpu")
         else:
-            self._env = _make_single(category, dict(kwargs, num_envs=num_envs))
+            self._env = _make_suite(category, dict(kwargs, num_envs=num_envs))
             self.max_episode_steps = int(self._env.get_wrapper_attr("_max_episode_steps"))
             self.single_action_dim = int(self._env.unwrapped.single_action_space.shape[0])
             self.device = self._env.unwrapped.device
@@ -209,8 +251,8 @@ class RelocateVecEnv:
     def get_obs(self) -> dict:
         """Current observations (e.g. after `set_state`)."""
         if self._async is not None:
-            return _stack_trees([_to_tensor_tree(o) for o in self._call("get_obs")])
-        return self._env.unwrapped.get_obs()
+            return _stack_trees([suite_obs(_to_tensor_tree(o)) for o in self._call("get_obs")])
+        return suite_obs(self._env.unwrapped.get_obs())
 
     def keypoints(self) -> torch.Tensor:
         """(B, K, 3) world positions of the hand keypoints (`KEYPOINT_LINK_NAMES`)."""

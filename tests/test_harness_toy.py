@@ -11,8 +11,10 @@ Other tests use them with `--method test_harness_toy:METHOD --set task.factory=t
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
+import signal
 import time
 from typing import Any
 
@@ -102,6 +104,10 @@ class ToyConfig:
     fail_while: str = ""
     """Raise a plain RuntimeError at iteration 2 while this file exists ("": never; tests of
     failure reporting: deleting the file is the fix, the config stays the same)."""
+    die_while: str = ""
+    """At iteration 2, kill this job's own process with SIGKILL (as kill -9 or the OOM killer
+    would) if this file can be removed: in a sweep, only the first job to get there dies ("":
+    never; tests of a worker that dies: the config stays the same for the resume)."""
     checkpoint_every: int = 1
     """Checkpoint interval in iterations."""
 
@@ -146,6 +152,10 @@ def toy_train(cfg: ToyConfig, ctx: MethodContext) -> None:
             time.sleep(cfg.step_delay_s)
         if it == 2 and cfg.fail_while and os.path.exists(cfg.fail_while):
             raise RuntimeError(f"toy failure at iteration {it}\nsecond line of the message")
+        if it == 2 and cfg.die_while:
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(cfg.die_while)  # only one job removes it
+                os.kill(os.getpid(), signal.SIGKILL)
         ctx.report(it, {"return": best, "gain": k}, ToyAgent(k, b))
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             ctx.checkpoints.save(it + 1, {"k": k, "b": b.tolist()})

@@ -31,7 +31,7 @@ def test_builtins_register_through_entry_points() -> None:
         spec = methods.load_method(name)
         assert isinstance(spec, MethodSpec) and spec.name == name
         cfg = spec.config_cls()
-        assert spec.variant(cfg) == ("T=50" if name == "ilad" else "")
+        assert spec.variant(cfg) == ("T=50" if name in ("ilad", "rl_pc") else "")  # demo settings: the harness
     assert methods.load_method("ilad").needs_demos(methods.load_method("ilad").config_cls())
     assert not methods.load_method("rl").needs_demos(methods.load_method("rl").config_cls())
 

@@ -1,6 +1,6 @@
 """Issue 13, no orphans: worker processes die with their parent (kill -9 included), and SIGTERM
 of a command stops it as Ctrl-C does. Real processes throughout: a parent python process with a
-`worker_pool` whose workers sleep, killed from here; then `ilad-bench run` itself."""
+pool (`procs.imap_unordered`) whose workers sleep, killed from here; then `ilad-bench run` itself."""
 
 from __future__ import annotations
 
@@ -61,15 +61,20 @@ def _wait_until(cond, timeout_s: float, what: str, proc: subprocess.Popen | None
         time.sleep(0.05)
 
 
-# A parent with a pool of 2 workers; each writes its pid to DIR/<pid> and sleeps. The parent runs
-# under sigterm_as_interrupt and, once interrupted, reports which workers still run (before it
-# exits, so what it reports is terminate_pool's doing, not the parent-death signal).
+# A parent with a pool of 2 workers (`imap_unordered`); each writes its pid to DIR/<pid> and
+# sleeps. With "die", a first item kills its worker at once, so one of the two sleeping workers is
+# the replacement the pool started (from the same thread: it must die with the parent too). The
+# parent runs under sigterm_as_interrupt and, once interrupted, reports which workers still run
+# (before it exits, so what it reports is the pool's doing, not the parent-death signal).
 PARENT = textwrap.dedent('''
-    import os, sys, time
+    import os, signal, sys, time
     from pathlib import Path
-    from ilad_bench.procs import sigterm_as_interrupt, worker_pool
+    from ilad_bench.procs import imap_unordered, sigterm_as_interrupt
 
-    def work(d):
+    def work(item):
+        kind, d = item
+        if kind == "die":
+            os.kill(os.getpid(), signal.SIGKILL)
         (Path(d) / str(os.getpid())).write_text("")
         time.sleep(120)
 
@@ -81,12 +86,11 @@ PARENT = textwrap.dedent('''
 
     if __name__ == "__main__":
         d = sys.argv[1]
+        items = [("die", d)] * (sys.argv[2:] == ["die"]) + [("sleep", d)] * 2
         with sigterm_as_interrupt():
             try:
-                with worker_pool(2) as pool:
-                    futs = [pool.submit(work, d) for _ in range(2)]
-                    for f in futs:
-                        f.result()
+                for _ in imap_unordered(work, items, 2):
+                    pass
             except KeyboardInterrupt:
                 pids = [int(p.name) for p in Path(d).iterdir()]
                 print("still running:", [p for p in pids if alive(p)], flush=True)
@@ -94,18 +98,19 @@ PARENT = textwrap.dedent('''
 ''')
 
 
-def _start_parent(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
+def _start_parent(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, list[int]]:
     script, pids = tmp_path / "parent.py", tmp_path / "pids"
     script.write_text(PARENT)
     pids.mkdir()
-    proc = subprocess.Popen([sys.executable, str(script), str(pids)], cwd=REPO, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, str(script), str(pids), *args], cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     _wait_until(lambda: len(list(pids.iterdir())) == 2, 60, "both workers started", proc)
     return proc, [int(p.name) for p in pids.iterdir()]
 
 
-def test_pool_workers_die_when_the_parent_is_killed_with_sigkill(tmp_path: Path) -> None:
-    proc, workers = _start_parent(tmp_path)
+@pytest.mark.parametrize("replaced", [False, True], ids=["workers", "with-a-replacement-worker"])
+def test_pool_workers_die_when_the_parent_is_killed_with_sigkill(tmp_path: Path, replaced: bool) -> None:
+    proc, workers = _start_parent(tmp_path, *(["die"] if replaced else []))
     assert all(_alive(p) for p in workers)
     proc.kill()
     proc.wait()
@@ -121,12 +126,12 @@ def test_sigterm_interrupts_the_parent_which_terminates_its_workers(tmp_path: Pa
     assert not any(_alive(p) for p in workers)
 
 
-def test_worker_pool_runs_the_callers_initializer_in_each_worker(tmp_path: Path) -> None:
-    from ilad_bench.procs import worker_pool
+def test_the_pool_runs_the_callers_initializer_in_each_worker(tmp_path: Path) -> None:
+    from ilad_bench.procs import imap_unordered
 
-    with worker_pool(2, initializer=os.chdir, initargs=(str(tmp_path),)) as pool:
-        cwds = {pool.submit(os.getcwd).result() for _ in range(4)}
-    assert {os.path.realpath(c) for c in cwds} == {os.path.realpath(tmp_path)}
+    cwds = {cwd for _, cwd in imap_unordered(os.path.realpath, ["."] * 4, 2, initializer=os.chdir,
+                                             initargs=(str(tmp_path),))}  # realpath(".") in the worker: its cwd
+    assert cwds == {os.path.realpath(tmp_path)}
 
 
 def test_a_worker_whose_parent_is_already_gone_exits_at_once() -> None:

@@ -14,13 +14,17 @@ from ilad_bench.io import atomic_write_json, read_json
 
 
 def _write(root: Path, method: str, variant: str, label: str, cat: str, seed: int, s_end: float, s_once: float,
-           profile: str = "quick", lifted: float | None = None) -> Path:
+           profile: str = "quick", lifted: float | None = None, method_config: dict | None = None,
+           demos: dict | None = None) -> Path:
+    """A finished run folder with a hand-written config (`_write_job` makes the harness's own)."""
     rd = root / (method + ("-" + variant.replace(" ", "") if variant else "")) / cat / f"seed{seed}"
     atomic_write_json(rd / "config.json", {"method": method, "label": label, "category": cat, "seed": seed,
-                                           "profile": {"profile": profile, "demos": {"num": 20}, "method": {}, "overrides": []}})
+                                           "profile": {"profile": profile, "demos": demos or {"num": 20}, "method": {}, "overrides": []},
+                                           "method_config": method_config or {}})
     atomic_write_json(rd / "provenance.json", {
         "git": {"revision": "0" * 40, "dirty": False}, "versions": {"torch": "x"}, "plugin": {"method": method},
-        "machine": {"host": "testhost", "cpus": 2}, "assets": None, "demos": None})
+        "machine": {"host": "testhost", "cpus": 2}, "assets": None,
+        "demos": None if demos is None else {"path": "demos.h5", "sha256": "0" * 64}})
     atomic_write_json(rd / "eval_test.json", {
         "method": method, "variant": variant, "label": label, "category": cat, "seed": seed, "profile": profile,
         "success_at_end": s_end, "success_once": s_once, "trials": 100, "iteration": 10, "train_wall_s": 60.0,
@@ -28,17 +32,45 @@ def _write(root: Path, method: str, variant: str, label: str, cat: str, seed: in
     return rd
 
 
+def _write_job(root: Path, method: str, overrides: list[str], cat: str, seed: int, s_end: float, s_once: float = 1.0,
+               profile: str = "paper", name_overrides: bool = True) -> Path:
+    """A finished run folder made the way the harness makes it: the job of `ilad-bench run --method
+    METHOD --profile PROFILE --set OVERRIDES`, its run folder, config.json (`job.run_config`), the
+    provenance's demo record when the method uses demos, and a result carrying the job's label.
+    `name_overrides=False`: the result names the profile alone (as if the variant had a profile
+    file of its own), so rows of several variants share one profile."""
+    from ilad_bench.commands import run as run_cmd
+    from ilad_bench.harness import job as job_mod
+
+    cfg = run_cmd.tyro.cli(run_cmd.RunConfig, args=["--method", method, "--category", cat, "--seed", str(seed), "--profile", profile,
+                                                     "--out", str(root), *(["--set", *overrides] if overrides else [])])
+    (job,) = run_cmd.make_jobs(cfg)
+    resolved = job.resolve()
+    spec, mcfg, variant, rd = resolved
+    config = job_mod.run_config(job, resolved)
+    atomic_write_json(rd / "config.json", {**config, "config_hash": "b" * 64})
+    atomic_write_json(rd / "provenance.json", {
+        "git": {"revision": "0" * 40, "dirty": False}, "versions": {"torch": "x"}, "plugin": {"method": spec.name},
+        "machine": {"host": "testhost", "cpus": 2}, "assets": None,
+        "demos": {"path": "demos.h5", "sha256": "0" * 64} if spec.needs_demos(mcfg) else None})
+    atomic_write_json(rd / "eval_test.json", {
+        **{k: config[k] for k in ("method", "variant", "label", "category", "seed")}, "profile": profile, "overrides": overrides if name_overrides else [],
+        "success_at_end": s_end, "success_once": s_once, "trials": 100, "iteration": 10, "train_wall_s": 60.0,
+        "eval_wall_s": 5.0, "config_hash": "b" * 64})
+    return rd
+
+
 @pytest.fixture()
 def runs(tmp_path: Path) -> Path:
     root = tmp_path / "runs"
     for seed, v in enumerate([0.2, 0.4, 0.6]):
-        _write(root, "dapg_pc", "", "DAPG+PC", "bottle", seed, v, min(1.0, v + 0.1))
+        _write_job(root, "dapg_pc", [], "bottle", seed, v, min(1.0, v + 0.1), name_overrides=False)
     for seed, v in enumerate([0.9, 1.0]):
-        _write(root, "ilad", "", "ILAD", "bottle", seed, v, 1.0)
-        _write(root, "ilad", "", "ILAD", "mug", seed, v - 0.5, 1.0)
-    _write(root, "ilad", "T=20", "ILAD (T=20)", "bottle", 0, 0.7, 0.8)
-    _write(root, "ilad", "w/o JL", "ILAD (w/o JL)", "bottle", 0, 0.5, 0.6)
-    _write(root, "ilad", "RRT demos", "ILAD (RRT demos)", "bottle", 0, 0.1, 0.2)
+        _write_job(root, "ilad", [], "bottle", seed, v)
+        _write_job(root, "ilad", [], "mug", seed, v - 0.5)
+    _write_job(root, "ilad", ["method.ilad.joint_learning_interval=20"], "bottle", 0, 0.7, 0.8, name_overrides=False)
+    _write_job(root, "ilad", ["method.ilad.no_joint_learning=true"], "bottle", 0, 0.5, 0.6, name_overrides=False)
+    _write_job(root, "ilad", ["demos.planner=rrt"], "bottle", 0, 0.1, 0.2, name_overrides=False)
     (root / "rl" / "bottle" / "seed0").mkdir(parents=True)
     atomic_write_json(root / "rl" / "bottle" / "seed0" / "config.json", {"method": "rl"})  # unfinished
     bad = root / "rl" / "mug" / "seed0"
@@ -60,6 +92,8 @@ def test_main_table_cells_mean_std_n_and_missing(runs: Path) -> None:
     found, _ = results.collect(runs)
     t = tables.build(found, table="main", reps=200)
     assert t.rows == ["DAPG+PC", "ILAD (T=50)", "ILAD (T=20)"]
+    assert t.cells[("ILAD (T=50)", "bottle")].paper == (0.96, 0.03)  # found by its settings
+    assert t.cells[("ILAD (T=20)", "bottle")].paper is None  # the paper has T=20 only with 1000 demos
     c = t.cells[("DAPG+PC", "bottle")]
     assert (round(c.mean, 6), c.n) == (0.4, 3) and c.std == pytest.approx((0.08 / 3) ** 0.5)
     assert c.paper == (0.52, 0.11)
@@ -96,14 +130,14 @@ def test_full_average_and_success_once(tmp_path: Path) -> None:
 def test_ablation_demo_quality_and_t_sweep_select_their_rows(runs: Path) -> None:
     found, _ = results.collect(runs)
     ab = tables.build(found, table="ablation", reps=100)
-    assert set(ab.rows) == {"DAPG+PC", "ILAD", "ILAD (w/o JL)"}
+    assert set(ab.rows) == {"DAPG+PC", "ILAD (T=50)", "ILAD (w/o JL)"}
     assert ab.cells[("ILAD (w/o JL)", "bottle")].paper == (0.65, 0.24)
     dq = tables.build(found, table="demo-quality", reps=100)
-    assert dq.columns == ["bottle"] and set(dq.rows) == {"ILAD", "ILAD (RRT demos)", "ILAD (T=20)"}
-    assert dq.cells[("ILAD (RRT demos)", "bottle")].paper == (0.13, None)
+    assert dq.columns == ["bottle"] and set(dq.rows) == {"ILAD (T=50)", "ILAD (T=50, RRT demos)", "ILAD (T=20)"}
+    assert dq.cells[("ILAD (T=50, RRT demos)", "bottle")].paper == (0.13, None)
     ts = tables.build(found, table="t-sweep", reps=100)
-    assert ts.rows == ["ILAD (T=20)", "ILAD", "ILAD (w/o JL)"]  # by T, no joint learning last
-    assert ts.cells[("ILAD", "bottle")].paper == (0.99, None)
+    assert ts.rows == ["ILAD (T=20)", "ILAD (T=50)", "ILAD (w/o JL)"]  # by T, no joint learning last
+    assert ts.cells[("ILAD (T=50)", "bottle")].paper == (0.99, None)
 
 
 def test_with_paper_lists_rows_we_lack(runs: Path) -> None:
@@ -119,16 +153,18 @@ def test_leaderboard_add_validate_and_readme(runs: Path, tmp_path: Path) -> None
     shutil.copy(paths.leaderboard_dir() / "schema.json", board / "schema.json")
     written, warnings = leaderboard.add([runs], root=board)
     assert len(written) == 5 and warnings
-    data = read_json(leaderboard.file_for("dapg_pc", "", "quick", board))
+    data = read_json(leaderboard.file_for("dapg_pc", "", "paper", board))
+    assert data["settings"]["method_config"]["num_demos"] == 100 and data["settings"]["demos"]["planner"] == "cem"
     assert [(e["category"], e["seed"]) for e in data["runs"]] == [("bottle", 0), ("bottle", 1), ("bottle", 2)]
     readme = (board / "README.md").read_text()
-    assert "## Profile `quick`" in readme and "| DAPG+PC | 0.40 ± 0.16 (n=3) |" in readme and "testhost" in readme
+    assert "## Profile `paper`" in readme and "| DAPG+PC | 0.40 ± 0.16 (n=3) |" in readme and "testhost" in readme
+    assert "| ILAD (T=50, RRT demos) | 0.10" not in readme  # the main table selects by the stored settings
     # adding again replaces runs of the same category and seed
     leaderboard.add([runs], root=board)
-    assert len(read_json(leaderboard.file_for("dapg_pc", "", "quick", board))["runs"]) == 3
+    assert len(read_json(leaderboard.file_for("dapg_pc", "", "paper", board))["runs"]) == 3
     # an invalid file is reported with its path
     data["runs"][0]["success_at_end"] = 2.0
-    atomic_write_json(leaderboard.file_for("dapg_pc", "", "quick", board), data)
+    atomic_write_json(leaderboard.file_for("dapg_pc", "", "paper", board), data)
     with pytest.raises(Exception, match="success_at_end"):
         leaderboard.load_all(board)
 
@@ -170,3 +206,57 @@ def test_leaderboard_refuses_to_mix_settings_in_one_row(tmp_path: Path) -> None:
     readme = (board / "README.md").read_text()
     graded = readme.split("**lifted_at_end**")[1]
     assert "| RL | 0.75 ± 0.00 (n=1) |" in graded and "| RL | 0.50 ± 0.00 (n=1) |" in readme.split("**lifted_at_end**")[0]
+
+
+#: Every built-in method and variant of Tab. 1-3 and the T sweep: (method, --set overrides of the
+#: paper profile, the row label the method and harness give it, {table: the paper's bottle value
+#: beside it, None when the table shows the row without one}); a table not named must not show it.
+VARIANTS = [
+    ("rl", [], "RL", {"main": (0.00, 0.00)}),
+    ("rl_pc", [], "RL+PC (T=50)", {"main": (0.00, 0.00)}),
+    ("dapg_pc", [], "DAPG+PC", {"main": (0.52, 0.11), "ablation": (0.58, 0.17)}),
+    ("dapg_pc", ["demos.num=1000"], "DAPG+PC (large)", {"main": (0.33, 0.41)}),
+    ("dapg_pc", ["demos.planner=rrt"], "DAPG+PC (RRT demos)", {"demo-quality": None}),
+    ("ilad", [], "ILAD (T=50)", {"main": (0.96, 0.03), "ablation": (0.95, 0.03), "demo-quality": (0.65, 0.24), "t-sweep": (0.99, None)}),
+    ("ilad", ["demos.num=1000"], "ILAD (T=50, large)", {"main": (0.99, 0.01)}),
+    ("ilad", ["method.ilad.joint_learning_interval=20", "demos.num=1000"], "ILAD (T=20, large)", {"main": (0.83, 0.03)}),
+    ("ilad", ["method.ilad.joint_learning_interval=110"], "ILAD (T=110)", {"main": None, "demo-quality": None, "t-sweep": (0.95, None)}),
+    ("ilad", ["method.ilad.no_joint_learning=true"], "ILAD (w/o JL)", {"ablation": (0.65, 0.24), "t-sweep": (0.65, None)}),
+    ("ilad", ["method.ilad.no_joint_learning=true", "method.ilad.lambda0_prime=0"], "ILAD (w/o JL, lambda0'=0)", {"ablation": (0.61, 0.31)}),
+    ("ilad", ["demos.planner=rrt"], "ILAD (T=50, RRT demos)", {"demo-quality": (0.13, None)}),
+    ("ilad", ["demos.grasp_pose=false"], "ILAD (T=50, w/o grasp poses)", {"demo-quality": (0.01, 0.01)}),
+    ("ilad", ["demos.delta=0.1"], "ILAD (T=50, delta=0.1)", {"demo-quality": (0.40, 0.35)}),
+    ("scripted", [], "Scripted oracle (ceiling)", {"main": None}),
+]
+
+
+def test_every_variant_reaches_its_rows_through_the_real_label_path(tmp_path: Path) -> None:
+    """method -> job -> run folder -> result -> table row, for each variant of the paper's tables;
+    the rows are chosen by the stored settings, and the paper's value found by them."""
+    root = tmp_path / "runs"
+    for i, (method, overrides, _, _) in enumerate(VARIANTS):
+        # one profile for every row (the overrides would name the profile otherwise): a folder each
+        _write_job(root / str(i), method, overrides, "bottle", 0, 0.5)
+    found = []
+    for i, (_, _, label, _) in enumerate(VARIANTS):
+        (r,), skipped = results.collect(root / str(i))
+        assert not skipped and r.label == label
+        found.append(r)
+    for table in tables.TABLES:
+        for r, (method, overrides, label, where) in zip(found, VARIANTS):
+            t = tables.build([r], table=table, reps=50)
+            row = next((row for row in t.rows if row.startswith(label)), None)
+            assert (row is not None) == (table in where), (table, label, t.rows)
+            if row is not None:
+                assert t.cells[(row, "bottle")].paper == where[table], (table, label)
+    # one leaderboard row per variant keeps its settings, so the README's table selects the same rows
+    board = tmp_path / "board"
+    board.mkdir()
+    shutil.copy(paths.leaderboard_dir() / "schema.json", board / "schema.json")
+    written, _ = leaderboard.add([root / str(i) for i in range(len(VARIANTS))], root=board)
+    from_board = [r for p in written for r in leaderboard.results_of(p, read_json(p))]
+    assert {r.label for r in from_board} == {label for _, _, label, _ in VARIANTS}
+    for table in tables.TABLES:
+        ours, _, _ = tables.select(found, table)
+        theirs, _, _ = tables.select(from_board, table)
+        assert sorted(r.label for r in ours) == sorted(r.label for r in theirs), table

@@ -1,5 +1,6 @@
-"""The relocate tasks (issue 3): registration, observations, reward, physics sanity, errors,
-state save/restore, vectorized envs, CLI. Objects: can-001 and bottle-004 (fast to build)."""
+"""The relocate tasks (issue 3): registration, observations (ManiSkill's obs modes, issue 14, and
+the suite's), reward, physics sanity, errors, state save/restore, vectorized envs, CLI. Objects:
+can-001 and bottle-004 (fast to build)."""
 
 from __future__ import annotations
 
@@ -14,22 +15,32 @@ import ilad_bench.tasks  # noqa: F401
 from ilad_bench.errors import IladBenchError
 from ilad_bench.tasks import RelocateTaskFactory, make_vec_env, register_tasks
 from ilad_bench.tasks.relocate import (CATEGORY_ENV_IDS, GENERIC_ENV_ID, GOAL_HIGH, GOAL_LOW, MAX_DENSE_REWARD,
-                                       STATE_DIM, state_slices)
+                                       STATE_DIM, STATE_LAYOUT, STATE_OBS_KEYS, state_from_obs, state_slices)
 from ilad_bench.tasks.scripted import ScriptedGrasp
+from ilad_bench.tasks.vec_env import ENV_OBS_MODES, SuiteObservation, suite_obs
 
 CAN, BOTTLE = "can-001", "bottle-004"
+#: The task's quantities in `obs["extra"]`, in `STATE_LAYOUT` order.
+EXTRA_KEYS = [name for name, _ in STATE_LAYOUT[2:]]
 
 
 def _make(category: str = "can", oid: str = CAN, **kw):
+    """The bare gym env (ManiSkill's obs modes; "state" by default)."""
     kw.setdefault("obs_mode", "state")
     if kw["obs_mode"] != "pointcloud":
         kw.setdefault("render_backend", "none")
     return gym.make(CATEGORY_ENV_IDS[category], object_ids=[oid], **kw)
 
 
+def _suite(category: str = "can", oid: str = CAN, mode: str = "state", **kw):
+    """The env as the suite runs it: its obs mode `mode` ("state", "pointcloud") asks the env
+    for `ENV_OBS_MODES[mode]`, and reset/step return {"state", "object_pointcloud"}."""
+    return SuiteObservation(_make(category, oid, obs_mode=ENV_OBS_MODES[mode], **kw))
+
+
 @pytest.fixture(scope="module")
 def can_env():
-    env = _make()
+    env = _suite()
     yield env
     env.close()
 
@@ -43,23 +54,116 @@ def test_registration_is_explicit_and_idempotent() -> None:
         assert env_id in REGISTERED_ENVS and env_id in gym.registry
 
 
-def test_state_observation_layout(can_env) -> None:
-    obs, info = can_env.reset(seed=0)
+def test_state_obs_is_flat_in_state_layout(can_env) -> None:
+    """obs_mode="state" (gym.make's default): ManiSkill's flat float tensor (B, STATE_DIM), laid out
+    as `STATE_LAYOUT`, equal to the suite's state vector."""
+    env = gym.make("ILADRelocateCan-v1", object_ids=[CAN], render_backend="none")  # the default obs mode
+    try:
+        u = env.unwrapped
+        assert u.obs_mode == "state"
+        obs, _ = env.reset(seed=0)
+        assert isinstance(obs, torch.Tensor) and obs.shape == (1, STATE_DIM) and obs.dtype == torch.float32
+        assert env.observation_space.shape == (1, STATE_DIM) and u.single_observation_space.shape == (STATE_DIM,)
+        sl = state_slices()
+        s = obs[0]
+        obj, palm, goal = s[sl["object_pose"]][:3], s[sl["palm_pose"]][:3], s[sl["goal_pos"]]
+        assert torch.equal(s[sl["hand_qpos"]], u.agent.robot.get_qpos()[0])
+        assert torch.equal(s[sl["hand_qvel"]], u.agent.robot.get_qvel()[0])
+        assert torch.allclose(obj, u.object_position()[0], atol=1e-5)
+        assert torch.allclose(palm, u.agent.palm_pose[0, :3], atol=1e-6)
+        assert torch.allclose(s[sl["palm_to_object"]], obj - palm, atol=1e-5)
+        assert torch.allclose(s[sl["palm_to_goal"]], goal - palm, atol=1e-5)
+        assert torch.allclose(s[sl["object_to_goal"]], goal - obj, atol=1e-5)
+        assert all(lo <= g <= hi for lo, g, hi in zip(GOAL_LOW, goal.tolist(), GOAL_HIGH))
+        assert torch.equal(obs, u.state_vector())
+        suite, _ = can_env.reset(seed=0)  # the suite's state: the same vector
+        assert torch.equal(obs, suite["state"])
+        for _ in range(3):
+            a = torch.full((1, 22), 0.3)
+            obs = env.step(a)[0]
+            assert torch.equal(obs, can_env.step(a)[0]["state"])
+    finally:
+        env.close()
+
+
+def test_state_dict_obs_is_maniskills_nested_dict_and_flattens_to_state() -> None:
+    """obs_mode="state_dict": {agent: {qpos, qvel}, extra: {the task's quantities,
+    object_pointcloud}}; ManiSkill's `flatten_state_dict` of it without the cloud, and
+    `state_from_obs`, give obs_mode="state"'s tensor bitwise."""
+    from mani_skill.utils.common import flatten_state_dict
+
+    flat, nested = _make(), _make(obs_mode="state_dict")
+    try:
+        u = nested.unwrapped
+        s, _ = flat.reset(seed=4)
+        d, _ = nested.reset(seed=4)
+        for t in range(4):
+            assert list(d) == ["agent", "extra"]
+            assert list(d["agent"]) == ["qpos", "qvel"]  # no controller state
+            assert list(d["extra"]) == [*EXTRA_KEYS, "object_pointcloud"]
+            assert d["agent"]["qpos"].shape == d["agent"]["qvel"].shape == (1, 22)
+            for name, width in STATE_LAYOUT:
+                group, key = STATE_OBS_KEYS[name]
+                assert d[group][key].shape == (1, width) and d[group][key].dtype == torch.float32
+            pc = d["extra"]["object_pointcloud"]
+            assert pc.shape == (1, 512, 3) and pc.dtype == torch.float32
+            extra = {k: v for k, v in d["extra"].items() if k != "object_pointcloud"}
+            assert torch.equal(flatten_state_dict(dict(agent=d["agent"], extra=extra), use_torch=True), s)
+            assert torch.equal(state_from_obs(d), s)
+            assert torch.equal(suite_obs(d)["state"], s) and suite_obs(d)["object_pointcloud"] is pc
+            a = torch.full((1, 22), -0.2 + 0.1 * t)
+            s, d = flat.step(a)[0], nested.step(a)[0]
+        assert list(STATE_OBS_KEYS) == [name for name, _ in STATE_LAYOUT]
+        # the cloud: the object's surface samples at its pose, around the centre of mass
+        obj = u.object_position()[0]
+        size = float(np.linalg.norm(u.assets[0].extents))
+        pc = d["extra"]["object_pointcloud"][0]
+        assert torch.equal(pc, u.object_pointcloud()[0])
+        assert (torch.linalg.norm(pc - obj, dim=1) < size).all()
+        assert torch.linalg.norm(pc.mean(0) - obj) < 0.25 * size
+        assert u.single_observation_space["extra"]["object_pointcloud"].shape == (512, 3)
+    finally:
+        flat.close()
+        nested.close()
+
+
+def test_maniskill_vector_env_runs_the_state_obs() -> None:
+    """ManiSkill's own vector wrapper (its PPO baseline's) takes the flat "state" obs as is."""
+    from mani_skill.vector.wrappers.gymnasium import ManiSkillVectorEnv
+
+    env = ManiSkillVectorEnv(_make(), 1, ignore_terminations=True, record_metrics=True)
+    try:
+        assert env.single_observation_space.shape == (STATE_DIM,)
+        obs, _ = env.reset(seed=0)
+        assert obs.shape == (1, STATE_DIM)
+        obs, rew, term, trunc, info = env.step(torch.zeros(1, 22))
+        assert obs.shape == (1, STATE_DIM) and rew.shape == (1,) and "success" in info
+    finally:
+        env.close()
+
+
+def test_suite_observation_of_the_state_dict_env(can_env) -> None:
+    """The suite's "state" (the methods' input): {"state", "object_pointcloud"} from the env's
+    "state_dict"; the gym env and the suite's VecEnv agree."""
+    obs, _ = can_env.reset(seed=0)
     u = can_env.unwrapped
+    assert u.obs_mode == "state_dict" and set(obs) == {"state", "object_pointcloud"}
     assert obs["state"].shape == (1, STATE_DIM) and obs["state"].dtype == torch.float32
     assert obs["object_pointcloud"].shape == (1, 512, 3)
-    sl = state_slices()
-    s = obs["state"][0]
-    obj, palm, goal = s[sl["object_pose"]][:3], s[sl["palm_pose"]][:3], s[sl["goal_pos"]]
-    assert torch.allclose(obj, u.object_position()[0], atol=1e-5)
-    assert torch.allclose(s[sl["palm_to_object"]], obj - palm, atol=1e-5)
-    assert torch.allclose(s[sl["object_to_goal"]], goal - obj, atol=1e-5)
-    assert all(lo <= g <= hi for lo, g, hi in zip(GOAL_LOW, goal.tolist(), GOAL_HIGH))
-    # the surface samples surround the centre of mass, within the object's size
-    pc = obs["object_pointcloud"][0]
-    size = float(np.linalg.norm(u.assets[0].extents))
-    assert (torch.linalg.norm(pc - obj, dim=1) < size).all()
-    assert torch.linalg.norm(pc.mean(0) - obj) < 0.25 * size
+    assert torch.equal(obs["state"], u.state_vector()) and torch.equal(obs["object_pointcloud"], u.object_pointcloud())
+    assert set(can_env.observation_space.keys()) == {"state", "object_pointcloud"}
+    vec = make_vec_env("can", 1, object_ids=[CAN])
+    try:
+        vobs, _ = vec.reset(seed=0)
+        assert vec.unwrapped.obs_mode == "state_dict"
+        for k in obs:
+            assert torch.equal(vobs[k], obs[k])
+        for k, v in vec.get_obs().items():
+            assert torch.equal(v, obs[k])
+    finally:
+        vec.close()
+    with pytest.raises(IladBenchError, match="obs mode"):
+        SuiteObservation(_make())  # the flat state has no object cloud
 
 
 def test_seeded_reset_is_reproducible(can_env) -> None:
@@ -181,12 +285,12 @@ def test_seeded_reset_is_history_independent() -> None:
             out.append(obs["state"])
         return torch.cat(out), acts, obs["object_pointcloud"]
 
-    fresh = _make(history_independent=True)
+    fresh = _suite(history_independent=True)
     try:
         ref, actions, ref_pc = episode(fresh, 5)
     finally:
         fresh.close()
-    used = _make(history_independent=True)
+    used = _suite(history_independent=True)
     try:
         episode(used, 3)
         again, _, pc = episode(used, 5, actions)
@@ -219,6 +323,8 @@ def test_bad_inputs_are_clear_errors() -> None:
         _make(object_mass=0.0)
     with pytest.raises(IladBenchError, match="obs mode"):
         make_vec_env("can", 1, object_ids=[CAN], obs_mode="rgb")
+    with pytest.raises(IladBenchError, match="obs mode"):  # the suite's modes: state, pointcloud
+        make_vec_env("can", 1, object_ids=[CAN], obs_mode="state_dict")
     with pytest.raises(IladBenchError, match="backend"):
         make_vec_env("can", 1, object_ids=[CAN], backend="mujoco")
 
@@ -292,21 +398,46 @@ def test_camera_cloud_helper_segments_crops_and_resamples() -> None:
     assert (pts[1] == 0).all()
 
 
-def test_pointcloud_obs_sees_the_object() -> None:
+def test_pointcloud_obs_is_maniskills_and_sees_the_object() -> None:
+    """obs_mode="pointcloud": ManiSkill's point-cloud dict (agent, extra, sensor_param,
+    sensor_data, pointcloud {xyzw, rgb, segmentation}) with the task's extras, whose
+    `object_pointcloud` holds the object's points cut out of the camera cloud; the suite's
+    "pointcloud" reads {"state", "object_pointcloud"} of it."""
     from conftest import vulkan_available
 
     if not vulkan_available():
         pytest.skip("no Vulkan render device: camera point clouds cannot be rendered")
-    env = _make(obs_mode="pointcloud", camera_resolution=64)
+    env, flat = _make(obs_mode="pointcloud", camera_resolution=64), _make()
     try:
         obs, _ = env.reset(seed=0)
+        s, _ = flat.reset(seed=0)
         u = env.unwrapped
-        pc = obs["object_pointcloud"][0]
-        assert pc.shape == (512, 3) and obs["state"].shape == (1, STATE_DIM)
+        assert list(obs) == ["agent", "extra", "sensor_param", "sensor_data", "pointcloud"]
+        assert list(obs["agent"]) == ["qpos", "qvel"] and list(obs["extra"]) == [*EXTRA_KEYS, "object_pointcloud"]
+        assert "workspace_camera" in obs["sensor_param"]
+        cloud = obs["pointcloud"]
+        assert set(cloud) == {"xyzw", "rgb", "segmentation"}
+        assert cloud["xyzw"].shape == (1, 64 * 64, 4) and cloud["rgb"].shape == (1, 64 * 64, 3)
+        assert cloud["segmentation"].shape == (1, 64 * 64, 1)
+        seg_id = int(u.obj.per_scene_id[0])
+        assert (cloud["segmentation"][0, :, 0] == seg_id).any()  # the consumer can cut the object out itself
+        assert torch.equal(state_from_obs(obs), s)  # the same state as obs_mode="state"
+        pc = obs["extra"]["object_pointcloud"][0]
+        assert pc.shape == (512, 3)
         size = float(np.linalg.norm(u.assets[0].extents))
         assert (torch.linalg.norm(pc - u.object_position()[0], dim=1) < size).all()
+        mine = suite_obs(obs)
+        assert torch.equal(mine["state"], s) and mine["object_pointcloud"] is obs["extra"]["object_pointcloud"]
     finally:
         env.close()
+        flat.close()
+    suite = _suite(mode="pointcloud", camera_resolution=64)
+    try:
+        obs, _ = suite.reset(seed=0)
+        assert set(obs) == {"state", "object_pointcloud"} and obs["object_pointcloud"].shape == (1, 512, 3)
+        assert torch.equal(obs["state"], s)
+    finally:
+        suite.close()
 
 
 def test_tasks_list_cli(capsys) -> None:

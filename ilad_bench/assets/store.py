@@ -16,13 +16,12 @@ registry `cache_dir()/imported.json` with a copy of their source file under
 from __future__ import annotations
 
 import dataclasses
-import fcntl
 import io
 import json
 import shutil
-from contextlib import contextmanager
+from contextlib import closing
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -33,7 +32,7 @@ from ilad_bench.assets.categories import CATEGORIES, SPLITS, build_spec, categor
 from ilad_bench.assets.generators import GENERATOR_VERSION, generate
 from ilad_bench.assets.splits import read_manifest
 from ilad_bench.errors import IladBenchError
-from ilad_bench.io import atomic_write_bytes, atomic_write_json, hash_json, read_json, sha256_file
+from ilad_bench.io import atomic_write_bytes, atomic_write_json, file_lock, hash_json, read_json, sha256_file
 
 #: Bump when the processing steps change their output (part of every stage key).
 PIPELINE_VERSION = 1
@@ -121,20 +120,9 @@ def read_registry() -> dict[str, dict[str, Any]]:
         raise IladBenchError(f"the import registry {p} is corrupt ({e}); delete it and import again") from e
 
 
-@contextmanager
-def _locked(path: Path) -> Iterator[None]:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
 def register_import(entry: dict[str, Any]) -> None:
     """Add or replace one imported object in the registry (under a lock, atomically)."""
-    with _locked(paths.cache_dir() / ".imported.lock"):
+    with file_lock(paths.cache_dir() / ".imported.lock"):
         reg = read_registry()
         reg[entry["object_id"]] = entry
         atomic_write_json(registry_path(), reg)
@@ -227,7 +215,7 @@ def build_object(recipe: Recipe, params: dict[str, Any] | None = None, thumbnail
     """Build (or reuse from the cache) one object; returns the asset and the stages redone."""
     params = params or effective_params()
     d = object_dir(recipe.category, recipe.object_id)
-    with _locked(d / ".lock"):
+    with file_lock(d / ".lock"):
         try:
             meta = read_json(d / "object.json")
         except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
@@ -327,7 +315,8 @@ def _build_one(args: tuple[Recipe, dict[str, Any], bool]) -> tuple[str, ObjectAs
 def build_many(recipe_list: list[Recipe], params: dict[str, Any] | None = None, workers: int = 1,
                progress: bool = False, thumbnail: bool = True) -> tuple[dict[str, ObjectAsset], dict[str, str], dict[str, list[str]]]:
     """Build a batch; returns (assets by id, failure message by id, stages redone by id).
-    A failing object is reported and the rest go on."""
+    A failing object is reported and the rest go on, also one whose worker process died
+    (`workers` > 1: spawn processes of `procs.imap_unordered`)."""
     params = params or effective_params()
     jobs = [(r, params, thumbnail) for r in recipe_list]
     assets: dict[str, ObjectAsset] = {}
@@ -351,21 +340,17 @@ def build_many(recipe_list: list[Recipe], params: dict[str, Any] | None = None, 
         if bar is not None:
             bar.update(1)
 
-    if workers <= 1 or len(jobs) <= 1:
-        for j in jobs:
-            record(_build_one(j))
-    else:
-        from concurrent.futures import as_completed
+    from ilad_bench.procs import WorkerDied, imap_unordered
 
-        from ilad_bench.procs import worker_pool
-
-        # longest first (mugs: the most CoACD work) so the pool finishes evenly
+    workers = workers if len(jobs) > 1 else 1
+    if workers > 1:  # longest first (mugs: the most CoACD work) so the pool finishes evenly
         order = {"mug": 0, "camera": 1, "remote": 2, "bottle": 3, "can": 4}
         jobs.sort(key=lambda j: order.get(j[0].category, 5))
-        with worker_pool(workers) as ex:
-            futs = [ex.submit(_build_one, j) for j in jobs]
-            for f in as_completed(futs):
-                record(f.result())
+    with closing(imap_unordered(_build_one, jobs, workers)) as results:
+        for job, res in results:
+            if isinstance(res, WorkerDied):  # that object fails, the batch goes on
+                res = (job[0].object_id, None, [], f"{res} while building it")
+            record(res)
     if bar is not None:
         bar.close()
     return assets, failures, redone

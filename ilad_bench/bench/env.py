@@ -84,12 +84,15 @@ class TaskTimer:
 
         import ilad_bench.tasks  # noqa: F401
         from ilad_bench.tasks.relocate import CATEGORY_ENV_IDS
+        from ilad_bench.tasks.vec_env import ENV_OBS_MODES, SuiteObservation
 
-        kw: dict[str, Any] = dict(object_ids=[object_id], obs_mode=obs_mode, physics=physics or {}, **(env_kwargs or {}))
+        # the suite's obs mode: its env obs mode and observation, as the methods' envs run it
+        kw: dict[str, Any] = dict(object_ids=[object_id], obs_mode=ENV_OBS_MODES[obs_mode], physics=physics or {},
+                                  **(env_kwargs or {}))
         self.grasp_kwargs = dict(grasp_kwargs or {})
         if obs_mode != "pointcloud":
             kw["render_backend"] = "none"
-        self.env = gym.make(CATEGORY_ENV_IDS[category], **kw)
+        self.env = SuiteObservation(gym.make(CATEGORY_ENV_IDS[category], **kw))
         self.u = self.env.unwrapped
         self.n = int(self.env.get_wrapper_attr("_max_episode_steps")) if max_steps is None else max_steps
         self.times: list[float] = []

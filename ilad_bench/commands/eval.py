@@ -72,9 +72,11 @@ class _RecordingEnv:
 
 def main(argv: list[str]) -> int:
     """Evaluate and print the result."""
-    from ilad_bench.checkpoints import FileCheckpointStore
-    from ilad_bench.harness.evaluate import evaluate
-    from ilad_bench.harness.job import SPLIT_SEED_OFFSET, job_from_run_dir, make_tasks
+    import numpy as np
+
+    from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger
+    from ilad_bench.harness.evaluate import SPLIT_SEED_OFFSET, evaluate_split
+    from ilad_bench.harness.job import job_context, job_from_run_dir, make_tasks
     from ilad_bench.io import atomic_write_json, read_json
 
     cfg = tyro.cli(EvalConfig, args=argv, prog="ilad-bench eval")
@@ -98,22 +100,11 @@ def main(argv: list[str]) -> int:
     trials = cfg.trials or int(h["eval_trials"])
     seed_base = int(h["eval_seed"]) + SPLIT_SEED_OFFSET[cfg.split]
     tasks = make_tasks(prof, mcfg, job.category)
-
-    from ilad_bench.api import MethodContext
-
-    import numpy as np
-
-    from ilad_bench.checkpoints import MetricsLogger
-
-    ctx = MethodContext(task=tasks["train"], seed=job.seed, rng=np.random.default_rng(job.seed),
-                        logger=MetricsLogger(cfg.run_dir, prefix="[eval] "), checkpoints=FileCheckpointStore(cfg.run_dir),
-                        run_dir=cfg.run_dir)
+    # no demos: making them (if they are not there) is not evaluation's business
+    ctx = job_context(prof, tasks["train"], job.seed, cfg.run_dir, rng=np.random.default_rng(job.seed),
+                      logger=MetricsLogger(cfg.run_dir, prefix="[eval] "), checkpoints=store)
     agent = spec.load_agent(mcfg, state, ctx)
-    env = tasks[cfg.split].make(int(prof["task"]["num_envs"]), split=cfg.split, seed=int(h["eval_seed"]))
-    try:
-        res = evaluate(agent, env, trials, seed_base)
-    finally:
-        env.close()
+    res = evaluate_split(agent, tasks[cfg.split], cfg.split, trials, int(prof["task"]["num_envs"]), int(h["eval_seed"]))
     res = {"run_dir": str(cfg.run_dir), "split": cfg.split, "iteration": it, **res}
     if cfg.video is not None:
         _video(cfg, prof, mcfg, job, agent, seed_base)

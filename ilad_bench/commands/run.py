@@ -33,7 +33,7 @@ class RunConfig:
     """Explicit seeds (instead of --seeds)."""
     profile: str = "quick"
     """Profile: smoke (whole pipeline in about a minute), quick (the fast look: about an hour per
-    category on 2 cores), cpu (quick with 6x the training: about 1-1.5 h per job on one core),
+    category on 2 cores), cpu (quick with 10x the training: about 2.5-3 h per job on one core),
     paper (the paper's settings), or a path to a .toml file."""
     demos: int | None = None
     """Demonstrations per category (100, or 1000 = "large"); same as --set demos.num=N."""

@@ -572,6 +572,13 @@ def _run_in_process(index: int, parts_dir: str) -> dict[str, Any]:
     return _PROCESS_WORKER["w"].attempt(index, Path(parts_dir))
 
 
+def _close_process() -> None:
+    """Close this process's DemoWorker (made by `_init_process`), if any."""
+    worker = _PROCESS_WORKER.pop("w", None)
+    if worker is not None:
+        worker.close()
+
+
 def chosen_attempts(records: list[dict[str, Any]], num: int) -> list[int] | None:
     """The attempts a dataset of `num` demos is made of: the first `num` successful attempts by
     index, once every attempt before the last of them has finished (its outcome is known);
@@ -595,7 +602,10 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
     content depends on the spec alone (`chosen_attempts`), not on `workers` or interruptions.
     A merged dataset that does not match its SHA-256 is re-merged from its parts; a damaged
     part is regenerated (the same attempt gives the same demo). `rollout` picks the physx_cpu
-    candidate simulator (`CPU_ROLLOUTS`; "step-action" only to time the reference)."""
+    candidate simulator (`CPU_ROLLOUTS`; "step-action" only to time the reference). With
+    `workers` > 1 the attempts run in spawn processes (`procs.imap_unordered`); one whose
+    process dies (kill -9, out of memory, a crash in the simulator) raises IladBenchError naming
+    it once the attempts beside it have finished: it is not logged, so running again redoes it."""
     from ilad_bench.demos.dataset import is_intact, merge_parts, part_readable
     from ilad_bench.io import atomic_write_json
 
@@ -641,43 +651,39 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
     def finished() -> bool:
         return chosen_attempts(done, spec.num) is not None
 
+    died: list[str] = []  # attempts whose worker process died
+
+    def more(i: int, in_flight: int) -> bool:
+        # Attempts go in index order (imap_unordered submits `todo` in order, at most `workers`
+        # in flight), and only while attempt i can still be chosen: fewer than `num` successes
+        # before it, counting the attempts in flight as if they succeeded, plus workers - 1
+        # tried ahead by the parallel workers. False once finished() (its chosen attempts all
+        # precede i); a death stops submission too (the running attempts finish and are logged).
+        return not died and sum(a < i for a in ok) + in_flight < spec.num + max(1, workers) - 1
+
     if not finished():
-        if workers <= 1:
-            worker = DemoWorker(spec, rollout)
-            try:
-                for i in todo:
-                    if finished():
-                        break
-                    record(worker.attempt(i, parts))
-            finally:
-                worker.close()
-        else:
-            from concurrent.futures import FIRST_COMPLETED, wait
+        from contextlib import closing
+        from functools import partial
 
-            from ilad_bench.procs import worker_pool
+        from ilad_bench.procs import WorkerDied, imap_unordered
 
-            with worker_pool(workers, initializer=_init_process, initargs=(spec, rollout)) as pool:
-                pending: set[Any] = set()
-                it = iter(todo)
-                while not finished():
-                    # Submit in index order; enough to finish if every pending attempt succeeds.
-                    while len(pending) < workers and len(ok) + len(pending) < spec.num + workers - 1:
-                        i = next(it, None)
-                        if i is None:
-                            break
-                        pending.add(pool.submit(_run_in_process, i, str(parts)))
-                    if not pending:
-                        break
-                    ready, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in ready:
-                        record(f.result())
-                for f in pending:  # attempts past the chosen set: not needed
-                    f.cancel()
-                for f in pending:
-                    if not f.cancelled():
-                        record(f.result())
+        attempt = partial(_run_in_process, parts_dir=str(parts))
+        results = imap_unordered(attempt, todo, workers, initializer=_init_process, initargs=(spec, rollout), more=more)
+        try:
+            with closing(results):
+                for i, rec in results:
+                    if isinstance(rec, WorkerDied):  # not logged: the next run redoes it; no retry here
+                        died.append(f"demo attempt {i} of {spec.name}: {rec}")
+                    else:
+                        record(rec)  # including, once finished or after a death, those still running
+        finally:
+            if workers <= 1:
+                _close_process()
     if bar is not None:
         bar.close()
+    if died:  # the attempts that ran beside it finished and were logged
+        raise IladBenchError(f"{'; '.join(died)}; the attempt was not logged: running the same command again "
+                             "resumes the dataset and redoes it")
     chosen = chosen_attempts(done, spec.num)
     if chosen is None:
         raise IladBenchError(

@@ -111,6 +111,7 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
     from ilad_bench.tasks.agents import floating_allegro as fa
     from ilad_bench.tasks.oracle import RelocateOracle
     from ilad_bench.tasks.relocate import state_slices
+    from ilad_bench.tasks.vec_env import suite_obs
 
     if grip not in GRIPS:
         raise unknown_choice("liftability grip", grip, GRIPS)
@@ -139,7 +140,7 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
                 env.reset(seed=ep["episode_seed"])
                 state = state_at(g["env_states"], -1)
                 u.set_state_dict(state)
-                obs = u.get_obs()
+                obs = suite_obs(u.get_obs())
                 policy.reset()
                 held = _finger_command(state, obs["state"][:, hand][:, 6:]) if grip == "demo" else None
                 info: dict = {}

@@ -30,7 +30,9 @@ from ilad_bench.tasks.vec_env import env_id_for  # importing ilad_bench.tasks re
 
 
 def task_env_kwargs(object_ids: list[str], split: str, backend: str = "physx_cpu", num_envs: int = 1) -> dict[str, Any]:
-    """gym.make kwargs of the task as demos record it (also what a replay uses)."""
+    """gym.make kwargs of the task as demos record it (also what a replay uses). Its obs mode
+    "state" is the env's flat state there (a replay needs no observation); `make_task_env`
+    reads it as the suite's obs mode."""
     return dict(
         obs_mode="state",
         control_mode=CONTROL_MODE,
@@ -43,12 +45,21 @@ def task_env_kwargs(object_ids: list[str], split: str, backend: str = "physx_cpu
 
 
 def make_task_env(category: str, object_ids: list[str], split: str, backend: str = "physx_cpu", num_envs: int = 1, **extra: Any):
-    """The relocate task's gym env (ManiSkill), with the TimeLimit of the registration."""
+    """The relocate task's gym env (ManiSkill), with the TimeLimit of the registration. `obs_mode`
+    is the suite's: "state" (the default) and "pointcloud" give the suite's observation
+    {"state", "object_pointcloud"} (`tasks.vec_env.SuiteObservation` over the env's
+    `ENV_OBS_MODES` mode, as the demos record it); "none" the bare env."""
     import gymnasium as gym
+
+    from ilad_bench.tasks.vec_env import ENV_OBS_MODES, SuiteObservation
 
     kw = task_env_kwargs(object_ids, split, backend, num_envs)
     kw.update(extra)
-    return gym.make(env_id_for(category), **kw)
+    suite = kw["obs_mode"] in ENV_OBS_MODES
+    if suite:
+        kw["obs_mode"] = ENV_OBS_MODES[kw["obs_mode"]]
+    env = gym.make(env_id_for(category), **kw)
+    return SuiteObservation(env) if suite else env
 
 
 class StepActionRolloutSim:

@@ -21,6 +21,9 @@ import numpy as np
 from ilad_bench.api import Agent, VecEnv
 
 
+#: Seed offset per split: trial i on split s resets with `eval_seed + SPLIT_SEED_OFFSET[s] + i`.
+SPLIT_SEED_OFFSET = {"test": 0, "train": 500_000}
+
 #: Graded figures: task info key -> (result key, type), taken at each trial's last live step.
 GRADED = {"lifted": ("lifted_at_end", bool), "obj_to_goal_dist": ("goal_dist_at_end", float)}
 
@@ -94,3 +97,16 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
            for name, _ in GRADED.values()},
         "per_trial": per_trial,
     }
+
+
+def evaluate_split(agent: Agent, task: Any, split: str, trials: int, num_envs: int, eval_seed: int) -> dict[str, Any]:
+    """The harness's evaluation of `agent` on the `split` objects ("test": unseen, "train"): a
+    fresh env of `task` (a `TaskFactory`; `num_envs` parallel scenes, made with seed
+    `eval_seed`) and `trials` episodes with the split's fixed seeds (`SPLIT_SEED_OFFSET`), so
+    every method, the final test, the learning curves and `ilad-bench eval` face the same trials.
+    A fresh env each time: a PhysX scene is not history-independent across seeded resets."""
+    env = task.make(int(num_envs), split=split, seed=int(eval_seed))
+    try:
+        return evaluate(agent, env, int(trials), int(eval_seed) + SPLIT_SEED_OFFSET[split])
+    finally:
+        env.close()

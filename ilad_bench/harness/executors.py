@@ -3,17 +3,17 @@ function (`ilad_bench.harness.job.run_job`) writing to the same run folders."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import sys
 import time
-from concurrent.futures import as_completed
 from typing import Any
 
 from ilad_bench.errors import IladBenchError
 from ilad_bench.harness.common import fmt_s
-from ilad_bench.harness.job import Job, run_job
-from ilad_bench.procs import worker_pool
+from ilad_bench.harness.job import Job, lost_job, run_job
+from ilad_bench.procs import WorkerDied, imap_unordered
 
 EXECUTORS = ("local", "ray")
 
@@ -56,21 +56,18 @@ def default_workers() -> int:
 
 
 def run_local(jobs: list[Job], workers: int | None = None, progress: SweepProgress | None = None) -> list[dict[str, Any]]:
-    """Run `jobs` in a spawn process pool of `workers` (default: the CPU count, at most one per
-    job; they die with this process, and an interrupt terminates them); with one worker, in
-    this process."""
+    """Run `jobs` in `workers` spawn processes (`procs.imap_unordered`; default: the CPU count,
+    at most one per job; they die with this process, and an interrupt terminates them); with
+    one worker, in this process. A job whose process dies (kill -9, out of memory, a crash in
+    the simulator) is reported failed and the sweep goes on; it resumes from its newest
+    checkpoint on the next run."""
     progress = progress or SweepProgress(len(jobs))
     workers = min(workers or default_workers(), max(1, len(jobs)))
     cores = max(1, default_workers() // workers)  # each job's share of the machine
     jobs = [dataclasses.replace(job, cores=cores) for job in jobs]
-    if workers == 1:
-        for job in jobs:
-            progress.add(run_job(job))
-        return progress.results
-    with worker_pool(workers) as pool:
-        futures = [pool.submit(run_job, job) for job in jobs]
-        for fut in as_completed(futures):
-            progress.add(fut.result())
+    with contextlib.closing(imap_unordered(run_job, jobs, workers)) as results:
+        for job, res in results:
+            progress.add(lost_job(job, res) if isinstance(res, WorkerDied) else res)
     return progress.results
 
 

@@ -33,15 +33,14 @@ from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_DELTA, PAPER_NUM_DE
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.harness import provenance
 from ilad_bench.harness.common import NEW_DEFAULTS, RESULT_FILE, fmt_s, settings_view, slug
-from ilad_bench.harness.evaluate import evaluate
-from ilad_bench.io import atomic_write_json, atomic_write_text, hash_json, read_json
+from ilad_bench.harness.evaluate import evaluate_split
+from ilad_bench.io import atomic_write_json, atomic_write_text, file_lock, hash_json, read_json
 from ilad_bench.profiles import method_config
 
 #: Table names of the built-in methods (paper Tab. 1); a plugin is shown by its name.
 DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD", "scripted": "Scripted oracle (ceiling)"}
 #: The paper's demo settings; runs with other demo settings carry them in their label.
 PAPER_DEMOS = {"num": PAPER_NUM_DEMOS, "planner": "cem", "grasp_pose": True, "delta": PAPER_DELTA}
-SPLIT_SEED_OFFSET = {"test": 0, "train": 500_000}
 
 
 def categories() -> tuple[str, ...]:
@@ -79,14 +78,13 @@ def resolve_method(ref: str) -> MethodSpec:
     return load_method(ref)
 
 
-def demo_variant(prof: dict[str, Any], count: bool = True) -> list[str]:
-    """Label parts for demo settings that differ from the paper's ("large" = 1000 demos, unless
-    `count` is false; Tab. 3's "RRT demos", "w/o grasp poses", "delta=0.1")."""
+def demo_variant(prof: dict[str, Any]) -> list[str]:
+    """Label parts for demo settings that differ from the paper's: the count ("large" = 1000,
+    else "<n> demos"), and Tab. 3's "RRT demos", "w/o grasp poses", "delta=0.1". The one place
+    a label names demo settings; tables select by the settings themselves (config.json)."""
     d = prof["demos"]
     parts = []
-    if not count:
-        pass
-    elif d["num"] == LARGE_NUM_DEMOS:
+    if d["num"] == LARGE_NUM_DEMOS:
         parts.append("large")
     elif d["num"] != PAPER_DEMOS["num"]:
         parts.append(f"{d['num']} demos")
@@ -100,12 +98,11 @@ def demo_variant(prof: dict[str, Any], count: bool = True) -> list[str]:
 
 
 def variant_label(spec: MethodSpec, cfg: Any, prof: dict[str, Any]) -> str:
-    """The full variant: the method's own (`spec.variant(cfg)`, e.g. "T=20, large") then the demo
-    settings; the demo count only when the config has no `num_demos` field to label it itself."""
+    """The full variant: the method's own settings (`spec.variant(cfg)`, e.g. "T=20") then the
+    demo settings when the method learns from demos (`demo_variant`), e.g. "T=20, large"."""
     parts = [p.strip() for p in str(spec.variant(cfg) or "").split(",") if p.strip()]
     if spec.needs_demos(cfg):
-        own_count = "num_demos" in {f.name for f in dataclasses.fields(cfg)}
-        parts += [p for p in demo_variant(prof, count=not own_count) if p not in parts]
+        parts += [p for p in demo_variant(prof) if p not in parts]
     return ", ".join(parts)
 
 
@@ -188,13 +185,6 @@ def is_done(run_dir: Path) -> bool:
     return isinstance(data, dict) and "success_at_end" in data
 
 
-def _lock(path: Path) -> Any:
-    from filelock import FileLock
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return FileLock(str(path))
-
-
 def _import_factory(ref: str) -> Callable[..., Any]:
     mod, _, attr = ref.partition(":")
     try:
@@ -222,7 +212,7 @@ def _object_ids(prof: dict[str, Any], category: str) -> tuple[list[str] | None, 
     for split, limit in (("train", task["train_objects"]), ("test", task["test_objects"])):
         all_ids = list(assets.object_ids(category, split))
         chosen = all_ids[: int(limit)] if int(limit) > 0 else all_ids
-        with _lock(paths.cache_dir() / ".locks" / f"{category}-{split}.lock"):
+        with file_lock(paths.cache_dir() / ".locks" / f"{category}-{split}.lock"):
             objs = assets.load_objects(category, split, object_ids=chosen, build=True)
         ids[split] = [o.object_id for o in objs]
         hashes[split] = provenance.hash_assets(objs)
@@ -314,7 +304,7 @@ def demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, 
     d = prof["demos"]
     execute = str(d.get("execute", NEW_DEFAULTS["demos"]["execute"]))  # profiles of earlier runs lack it
     key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{execute}-{hash_json(train_ids)[:8]}"
-    with _lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
+    with file_lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
         return Path(
             ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
                          delta=float(d["delta"]), profile=d["profile"], execute=execute,
@@ -435,6 +425,21 @@ def run_job(job: Job) -> dict[str, Any]:
         return summary if log is None else {**summary, "log": str(log)}
 
 
+def lost_job(job: Job, cause: BaseException) -> dict[str, Any]:
+    """The failure summary of a job whose worker process died (`procs.WorkerDied`): the job could
+    not record it itself, so it is recorded here, in the parent, as `run_job` records failures
+    (log.txt, failed.json); the next run resumes the job from its newest checkpoint."""
+    summary = {"job": job.name, "status": "failed",
+               "error": f"{cause}; the next `ilad-bench run` resumes it from its newest checkpoint",
+               "traceback": f"{type(cause).__name__}: {cause} (the process died; no traceback)\n"}
+    try:
+        run_dir = job.resolve()[3]
+    except Exception:  # noqa: BLE001 - the summary alone still reports the death
+        return summary
+    log = _record_failure(run_dir, job.command, summary)
+    return summary if log is None else {**summary, "log": str(log)}
+
+
 def failure_line(e: BaseException) -> str:
     """One line naming a job's failure: the suite's own message as it is; anything else as its
     type, message and the innermost frame that raised it (file:line in function)."""
@@ -470,7 +475,7 @@ def _run_job(job: Job, resolved: tuple[MethodSpec, Any, str, Path] | None = None
     resolved = resolved or job.resolve()
     run_dir = resolved[3]
     rel = run_dir.relative_to(Path(job.out)) if run_dir.is_relative_to(Path(job.out)) else Path(run_dir.name)
-    lock = _lock(Path(job.out) / ".locks" / ("-".join(rel.parts) + ".lock"))
+    lock = file_lock(Path(job.out) / ".locks" / ("-".join(rel.parts) + ".lock"))
     try:
         lock.acquire(timeout=0)
     except Timeout:
@@ -496,22 +501,43 @@ def _unreadable_config(run_dir: Path, config: dict[str, Any], config_hash: str) 
                          "run has; delete the folder to restart it, or use another --out")
 
 
-def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> dict[str, Any]:
-    spec, cfg, variant, run_dir = resolved
-    summary = {"job": job.name, "run_dir": str(run_dir)}
-    prof = job.profile
-    h = prof["harness"]
-    config = {
+def run_config(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> dict[str, Any]:
+    """The run folder's config.json (without its config_hash): method, variant and row label,
+    category, seed, the resolved profile, the method's resolved config and the hand interface.
+    `resolved` is `job.resolve()`."""
+    spec, cfg, variant, _ = resolved
+    return {
         "method": spec.name,
         "method_ref": job.method,
         "variant": variant,
         "label": row_label(spec.name, variant),
         "category": job.category,
         "seed": job.seed,
-        "profile": prof,
+        "profile": job.profile,
         "method_config": dataclasses.asdict(cfg),
         "interface": hand_interface(),
     }
+
+
+def job_context(prof: dict[str, Any], task: Any, seed: int, run_dir: Path, *, rng: np.random.Generator, logger: Any,
+                checkpoints: Any, demos_file: Path | None = None,
+                report: Callable[[int, dict[str, float], Agent], None] | None = None) -> MethodContext:
+    """The `MethodContext` the harness hands a method (training, and `ilad-bench eval`'s
+    `load_agent`): the train task, the job's seed and rng, its logger and checkpoint store, the
+    demos (loaded on first use) when `demos_file` is given, and the torch device of the
+    profile's backend. (Outside the harness: `learning.context.local_context`.)"""
+    device = "cuda" if str(prof["task"]["backend"]).startswith("physx_cuda") else "cpu"
+    kwargs: dict[str, Any] = {} if report is None else {"report": report}
+    return MethodContext(task=task, seed=seed, rng=rng, logger=logger, checkpoints=checkpoints, run_dir=run_dir,
+                         load_demos=(lambda: _load_demos(demos_file)) if demos_file is not None else None,
+                         device=device, **kwargs)
+
+
+def _check_folder(run_dir: Path, config: dict[str, Any]) -> tuple[str, dict[str, Any] | None]:
+    """(config hash, the finished result or None) of `run_dir` for a job of `config`. Refuses a
+    folder that holds another configuration's run, or a result its config.json disowns; an
+    unreadable or deleted config.json is rebuilt only when the result proves it
+    (`_unreadable_config`)."""
     config_hash = hash_json(_result_relevant(config))
     cfg_file = run_dir / "config.json"
     known_hashes = {config_hash}
@@ -531,25 +557,45 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         known_hashes.add(old.get("config_hash"))
     elif (run_dir / RESULT_FILE).exists() or (run_dir / "checkpoints").exists():
         _unreadable_config(run_dir, config, config_hash)  # config.json deleted: the same rule
-    if is_done(run_dir):
-        res = read_json(run_dir / RESULT_FILE)
-        if res.get("config_hash") not in known_hashes:
-            raise IladBenchError(f"{run_dir / RESULT_FILE} was made with another configuration than its config.json says; "
-                                 "delete the folder to restart it")
-        return {**summary, "status": "skipped", "success_at_end": res["success_at_end"]}
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / FAILED_FILE).unlink(missing_ok=True)  # an earlier failure: this start replaces it
-    atomic_write_json(cfg_file, {**config, "config_hash": config_hash})
-    atomic_write_text(run_dir / "command.txt", job.command + "\n")
+    if not is_done(run_dir):
+        return config_hash, None
+    res = read_json(run_dir / RESULT_FILE)
+    if res.get("config_hash") not in known_hashes:
+        raise IladBenchError(f"{run_dir / RESULT_FILE} was made with another configuration than its config.json says; "
+                             "delete the folder to restart it")
+    return config_hash, res
 
+
+def _seed_job(seed: int, torch_threads: int) -> np.random.Generator:
+    """Seed Python's, numpy's and torch's global RNGs from the job's seed (and set torch's
+    threads); returns the job's own numpy Generator (`ctx.rng`)."""
     import torch
 
-    torch.set_num_threads(int(h["torch_threads"]))
-    random.seed(job.seed)
-    np.random.seed(job.seed)
-    torch.manual_seed(job.seed)
-    rng = np.random.default_rng(job.seed)
+    torch.set_num_threads(int(torch_threads))
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
 
+
+def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> dict[str, Any]:
+    """Check the folder, prepare (tasks, demos, provenance, resume state), train with the
+    learning-curve evaluations, evaluate on the unseen objects, write the result."""
+    spec, cfg, variant, run_dir = resolved
+    summary = {"job": job.name, "run_dir": str(run_dir)}
+    prof = job.profile
+    h = prof["harness"]
+    config = run_config(job, resolved)
+    config_hash, finished = _check_folder(run_dir, config)
+    if finished is not None:
+        return {**summary, "status": "skipped", "success_at_end": finished["success_at_end"]}
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / FAILED_FILE).unlink(missing_ok=True)  # an earlier failure: this start replaces it
+    atomic_write_json(run_dir / "config.json", {**config, "config_hash": config_hash})
+    atomic_write_text(run_dir / "command.txt", job.command + "\n")
+    rng = _seed_job(job.seed, int(h["torch_threads"]))
+
+    # -- prepare: tasks, demos, provenance, the checkpoint to resume from ------------------------
     cores = int(h.get("cores_per_job") or 0) or int(job.cores)  # 0: what the executor gives the job
     if cores < 1:
         raise IladBenchError(f"harness.cores_per_job={h.get('cores_per_job')}: give 0 (the executor's share) or a positive count")
@@ -574,6 +620,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
     if resume_it is not None:
         logger.info(f"resuming from checkpoint of iteration {resume_it}")
 
+    # -- training, with the learning-curve evaluations on the training objects -----------------
     num_envs = int(prof["task"]["num_envs"])
     eval_seed = int(h["eval_seed"])
     state = {"last_it": None, "last_agent": None, "evaluated": set()}
@@ -584,11 +631,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         # a resumed run must evaluate exactly as an uninterrupted one (measured: the 4th evaluation
         # in a reused env differed from the 2nd in a fresh one, interface v2)
         with _rng_preserved():
-            env = train_task.make(num_envs, split="train", seed=eval_seed)
-            try:
-                res = evaluate(agent, env, int(h["eval_train_trials"]), eval_seed + SPLIT_SEED_OFFSET["train"])
-            finally:
-                env.close()
+            res = evaluate_split(agent, train_task, "train", int(h["eval_train_trials"]), num_envs, eval_seed)
         logger.scalars(it, {f"eval_train/{k}": res[k] for k in ("success_at_end", "success_once", "return", "lifted_at_end", "goal_dist_at_end")
                             if res.get(k) is not None})
         progress.success = res["success_at_end"]
@@ -605,10 +648,8 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         else:
             progress.update(it)
 
-    device = "cuda" if str(prof["task"]["backend"]).startswith("physx_cuda") else "cpu"
-    ctx = MethodContext(task=train_task, seed=job.seed, rng=rng, logger=logger, checkpoints=store, run_dir=run_dir,
-                        load_demos=(lambda: _load_demos(demos_file)) if demos_file is not None else None,
-                        report=report, device=device)
+    ctx = job_context(prof, train_task, job.seed, run_dir, rng=rng, logger=logger, checkpoints=store,
+                      demos_file=demos_file, report=report)
     try:
         done_file = run_dir / "train_done.json"
         if not done_file.exists():
@@ -624,13 +665,10 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         done = read_json(done_file)
         train_wall = float(done.get("train_wall_s", 0.0))
         it, ckpt_state = store.load_finished(done)
+        # -- the final evaluation on the unseen objects; the result is written last ------------
         agent = spec.load_agent(cfg, ckpt_state, ctx)
         t0 = time.monotonic()
-        env = test_task.make(num_envs, split="test", seed=eval_seed)
-        try:
-            res = evaluate(agent, env, int(h["eval_trials"]), eval_seed + SPLIT_SEED_OFFSET["test"])
-        finally:
-            env.close()
+        res = evaluate_split(agent, test_task, "test", int(h["eval_trials"]), num_envs, eval_seed)
         result = {
             **{k: config[k] for k in ("method", "variant", "label", "category", "seed")},
             "profile": prof["profile"],

@@ -170,6 +170,8 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False) 
             "schema_version": SCHEMA_VERSION, "method": method, "variant": variant, "label": label,
             "profile": profile, "runs": []}
         data = copy.deepcopy(base)
+        # what tables select rows by: one settings per file (the runs share their settings_hash)
+        data["settings"] = {"method_config": rs[0].method_config, "demos": rs[0].demos}
         new = []
         for r in rs:
             e = _entry(r)
@@ -217,6 +219,18 @@ def load_all(root: Path | None = None) -> list[tuple[Path, dict[str, Any]]]:
     return out
 
 
+def results_of(path: Path, data: dict[str, Any]) -> list[results_mod.Result]:
+    """The runs of one validated results file as `Result`s (with the file's settings, so tables
+    select them as they select run folders)."""
+    settings = data.get("settings") or {}
+    return [results_mod.Result(method=data["method"], variant=data["variant"], label=data["label"],
+                               category=e["category"], seed=e["seed"], profile=data["profile"],
+                               success_at_end=e["success_at_end"], success_once=e["success_once"],
+                               lifted_at_end=e.get("lifted_at_end"), trials=e["trials"], train_wall_s=e["train_wall_s"],
+                               run_dir=path, method_config=settings.get("method_config") or {}, demos=settings.get("demos"))
+            for e in data["runs"]]
+
+
 def write_readme(root: Path | None = None) -> Path:
     """Regenerate leaderboard/README.md from the results files (all read and validated first)."""
     root = root or paths.leaderboard_dir()
@@ -241,11 +255,7 @@ def render_readme(files: list[tuple[Path, dict[str, Any]]]) -> str:
         for p, d in files:
             if d["profile"] != prof:
                 continue
-            for e in d["runs"]:
-                rs.append(results_mod.Result(method=d["method"], variant=d["variant"], label=d["label"],
-                                             category=e["category"], seed=e["seed"], profile=prof,
-                                             success_at_end=e["success_at_end"], success_once=e["success_once"],
-                                             lifted_at_end=e.get("lifted_at_end"), trials=e["trials"], train_wall_s=e["train_wall_s"], run_dir=p))
+            rs += results_of(p, d)
         t = tables.build(rs, table="main", reps=1000)
         lines += [f"## Profile `{prof}`", ""]
         lines += tables.render(t, "markdown").splitlines()[2:]

@@ -35,6 +35,10 @@ class Result:
     run_dir: Path
     lifted_at_end: float | None = None
     """Share of test trials ending with the object lifted (None when the result predates it)."""
+    method_config: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """The method's resolved config (config.json's `method_config`): what tables select rows by."""
+    demos: dict[str, Any] | None = None
+    """The demo settings the method learned from (the profile's [demos]); None when it used none."""
 
     def metric(self, name: str) -> float | None:
         """One of `METRICS` (None when this result does not have it)."""
@@ -61,6 +65,29 @@ def _check(data: Any) -> str | None:
     return None
 
 
+def run_settings(run_dir: Path) -> dict[str, Any]:
+    """{"method_config", "demos"} of a run folder: the method's config from config.json (empty
+    when it has none) and the profile's demo settings when the method used demos (None when
+    not). Whether it did is provenance.json's demo record; where that file is unreadable (the
+    leaderboard refuses such a folder anyway), whether the config has a `num_demos` field.
+    ValueError when config.json is unreadable: a table must not guess which variant a result is
+    (the next `run` of the folder rebuilds a lost config.json)."""
+    try:
+        config = read_json(Path(run_dir) / "config.json")
+    except (OSError, ValueError) as e:
+        raise ValueError(f"config.json unreadable ({e})") from e
+    if not isinstance(config, dict):
+        raise ValueError("config.json is not a JSON object")
+    method_config = config.get("method_config") if isinstance(config.get("method_config"), dict) else {}
+    try:
+        prov = read_json(Path(run_dir) / "provenance.json")
+        used_demos = isinstance(prov, dict) and prov.get("demos") is not None
+    except (OSError, ValueError):
+        used_demos = "num_demos" in method_config
+    demos = (config.get("profile") or {}).get("demos") if used_demos else None
+    return {"method_config": method_config, "demos": None if demos is None else dict(demos)}
+
+
 def load_result(run_dir: Path) -> Result:
     """The result of one run folder (ValueError when it is missing, unreadable or malformed)."""
     path = Path(run_dir) / RESULT_FILE
@@ -79,6 +106,7 @@ def load_result(run_dir: Path) -> Result:
         success_once=float(data["success_once"]), trials=int(data.get("trials", 0)),
         train_wall_s=float(data.get("train_wall_s", 0.0)), run_dir=Path(run_dir),
         lifted_at_end=None if data.get("lifted_at_end") is None else float(data["lifted_at_end"]),
+        **run_settings(run_dir),
     )
 
 

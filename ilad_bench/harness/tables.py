@@ -7,14 +7,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from typing import Any, Sequence
 
 import numpy as np
 
 from ilad_bench import stats
 from ilad_bench.assets.categories import CATEGORIES
-from ilad_bench.demos.defaults import PAPER_DELTA
+from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_DELTA, PAPER_NUM_DEMOS
 from ilad_bench.harness.results import METRICS, Result
 
 TABLES = ("main", "ablation", "demo-quality", "t-sweep")
@@ -32,8 +31,17 @@ PAPER_MAIN: dict[str, dict[str, tuple[float, float]]] = {
     "ILAD (T=20, large)": _P((0.83, 0.03), (0.95, 0.03), (0.99, 0.01), (0.97, 0.01), (0.91, 0.02), (0.93, 0.02)),
     "ILAD (T=50, large)": _P((0.99, 0.01), (0.94, 0.02), (0.96, 0.03), (0.93, 0.02), (0.99, 0.02), (0.96, 0.02)),
 }
-#: Rows the paper names differently in Tab. 1 (ILAD's default T=50 is left out of its label).
-MAIN_NAMES = {"ILAD": "ILAD (T=50)"}
+#: Tab. 1's rows by the settings that make them (`paper_key`): method, joint-learning interval T
+#: (None: the method has none), demo count (None: the method uses no demos).
+PAPER_MAIN_KEYS: dict[tuple[str, int | None, int | None], str] = {
+    ("rl", None, None): "RL",
+    ("rl_pc", 50, None): "RL+PC",
+    ("dapg_pc", None, PAPER_NUM_DEMOS): "DAPG+PC",
+    ("dapg_pc", None, LARGE_NUM_DEMOS): "DAPG+PC (large)",
+    ("ilad", 50, PAPER_NUM_DEMOS): "ILAD (T=50)",
+    ("ilad", 20, LARGE_NUM_DEMOS): "ILAD (T=20, large)",
+    ("ilad", 50, LARGE_NUM_DEMOS): "ILAD (T=50, large)",
+}
 #: Tab. 2, keyed by (method, without joint learning, lambda0' = 0).
 PAPER_ABLATION: dict[tuple[str, bool, bool], dict[str, tuple[float, float]]] = {
     ("dapg_pc", False, False): _P((0.58, 0.17), (0.54, 0.20), (0.70, 0.23), (0.58, 0.24), (0.64, 0.16), (0.61, 0.20)),
@@ -41,7 +49,7 @@ PAPER_ABLATION: dict[tuple[str, bool, bool], dict[str, tuple[float, float]]] = {
     ("ilad", True, False): _P((0.65, 0.24), (0.57, 0.26), (0.76, 0.26), (0.66, 0.33), (0.70, 0.25), (0.67, 0.27)),
     ("ilad", False, False): _P((0.95, 0.03), (0.91, 0.04), (0.94, 0.05), (0.67, 0.45), (0.99, 0.01), (0.89, 0.20)),
 }
-#: Tab. 3 (bottle), keyed by (planner, grasp poses, delta); RRT from the supplementary.
+#: Tab. 3 (bottle; ILAD with T=50), keyed by (planner, grasp poses, delta); RRT from the supplementary.
 PAPER_DEMO_QUALITY: dict[tuple[str, bool, float], tuple[float, float | None]] = {
     ("cem", False, 0.06): (0.01, 0.01),
     ("cem", True, 0.1): (0.40, 0.35),
@@ -79,81 +87,88 @@ class Table:
     notes: list[str]
 
 
-def _variant_parts(r: Result) -> list[str]:
-    return [p.strip() for p in r.variant.split(",") if p.strip()]
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """What the paper's tables tell runs apart by, read from a result's method config and demo
+    settings (its config.json), never from its label."""
+
+    method: str
+    t: int | None
+    """Joint-learning interval T; None when the method has none or it is off (ILAD "w/o JL")."""
+    no_joint_learning: bool
+    lambda0_prime_zero: bool
+    """ILAD's Eq. 1 without the learned demo advantage (lambda0' = 0, Tab. 2)."""
+    num_demos: int | None
+    """Demonstrations the method learned from; None when it uses none."""
+    planner: str = "cem"
+    grasp_pose: bool = True
+    delta: float = PAPER_DELTA
+
+    @property
+    def large(self) -> bool:
+        """The paper's "large" demo set (1000 demos)."""
+        return self.num_demos == LARGE_NUM_DEMOS
+
+    @property
+    def demo_ablation(self) -> bool:
+        """Tab. 3's demo variants: RRT demos, no grasp poses, or another CEM threshold delta."""
+        return (self.planner, self.grasp_pose) != ("cem", True) or not math.isclose(self.delta, PAPER_DELTA)
+
+    @property
+    def method_ablation(self) -> bool:
+        """Tab. 2's method variants: no joint learning, or lambda0' = 0."""
+        return self.no_joint_learning or self.lambda0_prime_zero
 
 
-def _no_jl(r: Result) -> bool:
-    v = r.variant.lower()
-    return "w/o jl" in v or "w/o joint" in v or "no joint" in v or "no jl" in v
+def setting_of(r: Result) -> Setting:
+    """The `Setting` of a result. A field the method's config does not have takes the value that
+    makes no ablation (a plugin without joint learning has T = None, and so on)."""
+    mc, demos = r.method_config, r.demos
+    no_jl = bool(mc.get("no_joint_learning", False))
+    t = mc.get("joint_learning_interval")
+    num = None if demos is None else int(mc.get("num_demos") or demos.get("num") or 0) or None
+    return Setting(
+        method=r.method,
+        t=None if no_jl or t is None else int(t),
+        no_joint_learning=no_jl,
+        lambda0_prime_zero="lambda0_prime" in mc and float(mc["lambda0_prime"]) == 0.0,
+        num_demos=num,
+        planner=str((demos or {}).get("planner", "cem")),
+        grasp_pose=bool((demos or {}).get("grasp_pose", True)),
+        delta=float((demos or {}).get("delta", PAPER_DELTA)),
+    )
 
 
-def _lambda_zero(r: Result) -> bool:
-    v = r.variant.lower().replace(" ", "").replace("λ", "lambda")
-    return bool(re.search(r"lambda0(?:'|p|_prime)=0(?![.\d])", v))
-
-
-def _demo_setting(r: Result) -> tuple[str, bool, float]:
-    parts = _variant_parts(r)
-    planner = "rrt" if "RRT demos" in parts else "cem"
-    grasp = "w/o grasp poses" not in parts
-    delta = PAPER_DELTA
-    for p in parts:
-        if p.startswith("delta="):
-            delta = float(p.split("=", 1)[1])
-    return planner, grasp, delta
-
-
-def _t_value(r: Result) -> int | None:
-    """Joint-learning interval of an ILAD row (its label omits the paper's T=50)."""
-    m = re.search(r"\bT=(\d+)", r.variant)
-    if m:
-        return int(m.group(1))
-    return 50 if r.method == "ilad" and not _no_jl(r) else None
-
-
-def _is_demo_ablation(r: Result) -> bool:
-    return _demo_setting(r) != ("cem", True, PAPER_DELTA)
-
-
-def _is_method_ablation(r: Result) -> bool:
-    return _no_jl(r) or _lambda_zero(r)
+def paper_key(s: Setting) -> tuple[str, int | None, int | None]:
+    """The key of `PAPER_MAIN_KEYS` a setting would have."""
+    return s.method, s.t, s.num_demos
 
 
 def select(results: Sequence[Result], table: str) -> tuple[list[Result], list[str], dict[str, Any]]:
-    """The results a table uses, its columns, and the paper's value per row label."""
-    rs = list(results)
+    """The results a table uses, its columns, and the paper's value per row label (the run's own
+    label; the paper's row is found by the run's settings, `Setting`)."""
+    rs = [(r, setting_of(r)) for r in results]
     if table == "main":
-        chosen = [r for r in rs if not _is_demo_ablation(r) and not _is_method_ablation(r)]
-        paper = {label: vals for label, vals in PAPER_MAIN.items()}
-        return chosen, [*CATEGORIES, "average"], paper
+        chosen = [(r, s) for r, s in rs if not s.demo_ablation and not s.method_ablation]
+        paper = {r.label: PAPER_MAIN[PAPER_MAIN_KEYS[paper_key(s)]] for r, s in chosen if paper_key(s) in PAPER_MAIN_KEYS}
+        return [r for r, _ in chosen], [*CATEGORIES, "average"], paper
     if table == "ablation":
-        chosen = [r for r in rs if r.method in ("dapg_pc", "ilad") and not _is_demo_ablation(r)
-                  and "large" not in _variant_parts(r)
-                  and (r.method == "dapg_pc" or _is_method_ablation(r) or _t_value(r) in (50, None))]
-        paper = {}
-        for r in chosen:
-            key = (r.method, _no_jl(r), _lambda_zero(r))
-            if key in PAPER_ABLATION:
-                paper[r.label] = PAPER_ABLATION[key]
-        return chosen, [*CATEGORIES, "average"], paper
+        chosen = [(r, s) for r, s in rs if r.method in ("dapg_pc", "ilad") and not s.demo_ablation and not s.large
+                  and (r.method == "dapg_pc" or s.method_ablation or s.t in (50, None))]
+        paper = {r.label: PAPER_ABLATION[key] for r, s in chosen
+                 if (key := (r.method, s.no_joint_learning, s.lambda0_prime_zero)) in PAPER_ABLATION}
+        return [r for r, _ in chosen], [*CATEGORIES, "average"], paper
     if table == "demo-quality":
-        chosen = [r for r in rs if r.category == "bottle" and not _is_method_ablation(r)
-                  and "large" not in _variant_parts(r) and (r.method == "ilad" or _is_demo_ablation(r))]
-        paper = {}
-        for r in chosen:
-            if r.method == "ilad" and _demo_setting(r) in PAPER_DEMO_QUALITY:
-                paper[r.label] = {"bottle": PAPER_DEMO_QUALITY[_demo_setting(r)]}
-        return chosen, ["bottle"], paper
+        chosen = [(r, s) for r, s in rs if r.category == "bottle" and not s.method_ablation and not s.large
+                  and (r.method == "ilad" or s.demo_ablation)]
+        paper = {r.label: {"bottle": PAPER_DEMO_QUALITY[key]} for r, s in chosen
+                 if r.method == "ilad" and s.t == 50 and (key := (s.planner, s.grasp_pose, s.delta)) in PAPER_DEMO_QUALITY}
+        return [r for r, _ in chosen], ["bottle"], paper
     if table == "t-sweep":
-        chosen = [r for r in rs if r.method == "ilad" and r.category == "bottle" and not _is_demo_ablation(r)
-                  and "large" not in _variant_parts(r) and not _lambda_zero(r)]
-        paper = {}
-        for r in chosen:
-            t = None if _no_jl(r) else _t_value(r)
-            if t in PAPER_T_SWEEP:
-                paper[r.label] = {"bottle": (PAPER_T_SWEEP[t], None)}
-        return chosen, ["bottle"], paper
+        chosen = [(r, s) for r, s in rs if r.method == "ilad" and r.category == "bottle" and not s.demo_ablation
+                  and not s.large and not s.lambda0_prime_zero]
+        paper = {r.label: {"bottle": (PAPER_T_SWEEP[s.t], None)} for r, s in chosen if s.t in PAPER_T_SWEEP}
+        return [r for r, _ in chosen], ["bottle"], paper
     from ilad_bench.errors import unknown_choice
 
     raise unknown_choice("table", table, TABLES)
@@ -163,8 +178,7 @@ def _row_order(labels: set[str], table: str, results: Sequence[Result]) -> list[
     canon = list(PAPER_MAIN)
     if table == "t-sweep":
         def tkey(label: str) -> tuple[int, int]:
-            r = next(x for x in results if x.label == label)
-            t = None if _no_jl(r) else _t_value(r)
+            t = next((setting_of(x).t for x in results if x.label == label), None)
             return (1, 0) if t is None else (0, t)
         return sorted(labels, key=tkey)
     return sorted(labels, key=lambda lb: (canon.index(lb) if lb in canon else len(canon), lb))
@@ -185,7 +199,7 @@ def build(results: Sequence[Result], *, table: str = "main", metric: str = "succ
     notes = []
 
     def row_of(r: Result) -> str:
-        label = MAIN_NAMES.get(r.label, r.label) if table == "main" else r.label
+        label = r.label
         return label if len(profiles) <= 1 else f"{label} [{r.profile}]"
 
     by_row: dict[str, dict[str, dict[int, float]]] = {}
@@ -197,8 +211,10 @@ def build(results: Sequence[Result], *, table: str = "main", metric: str = "succ
     rows = _row_order(set(by_row), table, chosen)
     cats = [c for c in columns if c != "average"]
     if paper_rows and len(profiles) <= 1:
-        extra = [lb for lb in paper if lb not in by_row]
+        matched = {PAPER_MAIN_KEYS.get(paper_key(setting_of(r))) for r in chosen}
+        extra = [lb for lb in PAPER_MAIN if lb not in matched and lb not in by_row] if table == "main" else []
         for lb in extra:
+            paper[lb] = PAPER_MAIN[lb]
             by_row[lb] = {}
         rows = _row_order(set(by_row), table, chosen) if table != "t-sweep" else rows + extra
     cells: dict[tuple[str, str], Cell] = {}

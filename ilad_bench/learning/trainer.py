@@ -29,7 +29,7 @@ from typing import Any, Callable
 import torch
 
 from ilad_bench.api import MethodContext
-from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_NUM_DEMOS
+from ilad_bench.demos.defaults import PAPER_NUM_DEMOS
 from ilad_bench.errors import IladBenchError, check_number
 from ilad_bench.learning.bc import BCConfig, bc_pretrain, check_bc_config, joint_learning_update
 from ilad_bench.learning.demos import DemoBatch, prepare_demos
@@ -141,13 +141,6 @@ class DemoPGConfig(PointCloudPGConfig):
         """PointCloudPGConfig's rules plus the demo count's."""
         super().validate()
         check_number("num_demos", self.num_demos, integer=True, ge=0)
-
-
-def demos_label(num_demos: int) -> str:
-    """Variant label of a demo count: "" for the paper's 100 (or 0 = all), "large" for 1000,
-    else "<n> demos". (The harness sets num_demos from the profile's demos.num and adds the other
-    demo settings, e.g. "RRT demos", itself.)"""
-    return "" if num_demos in (0, PAPER_NUM_DEMOS) else "large" if num_demos == LARGE_NUM_DEMOS else f"{num_demos} demos"
 
 
 @dataclasses.dataclass
