@@ -251,6 +251,60 @@ def dataset_dir(spec: DemoSpec, out: str | Path | None = None) -> Path:
     return base / f"{spec.name}-{hash_json(spec.config())[:8]}"
 
 
+class _Recording:
+    """The demo being recorded: per executed step the action, observation, sim state, reward,
+    flags, contact, and the object's displacement from where it lay at the start."""
+
+    def __init__(self, env: Any, obs: dict[str, torch.Tensor], p1: torch.Tensor):
+        self.env, self.u, self.p1 = env, env.unwrapped, p1
+        self.states = [self.u.get_state_dict()]
+        self.observations = [{k: v[0].cpu().numpy() for k, v in obs.items()}]
+        self.actions: list[np.ndarray] = []
+        self.rewards: list[float] = []
+        self.terms: list[bool] = []
+        self.truncs: list[bool] = []
+        self.succ: list[bool] = []
+        self.fail: list[bool] = []
+        self.touch: list[bool] = []
+        self.obj_moves: list[float] = []
+
+    def execute(self, a: np.ndarray) -> bool:
+        """Step the env with action `a`, record the step; returns whether the episode ended."""
+        o, r, te, tr, info = self.env.step(torch.as_tensor(a)[None])
+        self.actions.append(a.astype(np.float32))
+        self.observations.append({k: v[0].cpu().numpy() for k, v in o.items()})
+        self.states.append(self.u.get_state_dict())
+        self.rewards.append(float(r[0]))
+        self.terms.append(bool(te[0]))
+        self.truncs.append(bool(tr[0]))
+        self.succ.append(bool(info["success"][0]))
+        self.fail.append(bool(info["fail"][0]))
+        self.touch.append(bool(info["touching"][0]))
+        self.obj_moves.append(self.displacement())
+        return bool(te[0]) or bool(tr[0])
+
+    def displacement(self) -> float:
+        """How far (m) the object is from where it lay at the start."""
+        return float((self.u.object_position()[0].cpu().float() - self.p1).norm())
+
+    def arrays(self, target_q: np.ndarray) -> dict[str, Any]:
+        """The episode's arrays in the dataset's layout (`dataset.write_part`)."""
+        from ilad_bench.demos.dataset import stack_states
+
+        return {
+            "obs": {k: np.stack([o[k] for o in self.observations]) for k in self.observations[0]},
+            "actions": np.stack(self.actions),
+            "rewards": np.asarray(self.rewards, dtype=np.float32),
+            "terminated": np.asarray(self.terms),
+            "truncated": np.asarray(self.truncs),
+            "success": np.asarray(self.succ),
+            "fail": np.asarray(self.fail),
+            "touching": np.asarray(self.touch),
+            "env_states": stack_states(self.states),
+            "target_qpos": target_q,
+        }
+
+
 class DemoWorker:
     """Makes demo attempts: the executing env, the planning env and the grasp library."""
 
@@ -336,151 +390,151 @@ class DemoWorker:
         return rec
 
     def _attempt(self, index: int, parts_dir: Path) -> dict[str, Any]:
-        from ilad_bench.demos.dataset import stack_states, write_part
-        from ilad_bench.demos.sim import place_grasps, rest_index_of
+        """One attempt, in the order its randomness is drawn: reset with the attempt's seed,
+        choose the target grasp (`_target`), plan toward it until the cost is below delta
+        (`_reach`: CEM-MPC or RRT), close the grip on it and hold (`_close`), write the part."""
+        from ilad_bench.demos.dataset import write_part
 
         t0 = time.perf_counter()
         self.sim.seconds = 0.0
         seed = attempt_seed(self.spec, index)
         self._start_attempt(seed)
         rng = np.random.default_rng(seed)
-        env, u = self.env, self.env.unwrapped
-        obs, _ = env.reset(seed=seed)
+        obs, _ = self.env.reset(seed=seed)
+        u = self.env.unwrapped
         asset = u.assets[int(u.asset_idx[0])]
         rec: dict[str, Any] = {"attempt": index, "seed": seed, "object_id": asset.object_id}
-        p1 = u.object_position()[0].cpu().float()
-        target_q = np.full(22, np.nan, dtype=np.float32)
-        grasp_index = -1
         t_grasp = time.perf_counter()
-        if self.spec.grasp_pose:
-            rest = rest_index_of(env, asset)
-            if f"{asset.object_id}/{rest}" not in self._grasps:
-                # Synthesis and validation (first use of this object's pose in this process)
-                # build their own scenes and draw from the global RNGs: start this attempt over
-                # from fresh scenes and seeds, as a process that found the grasps cached would.
-                self.grasps_for(asset, rest)
-                self._start_attempt(seed)
-                env, u = self.env, self.env.unwrapped
-                obs, _ = env.reset(seed=seed)
-                p1 = u.object_position()[0].cpu().float()
-            lib = self.grasps_for(asset, rest)
-            g = lib.grasps
-            if len(g) == 0:
-                return dict(rec, status="failed", reason=f"no valid grasp for {asset.object_id}", seconds=time.perf_counter() - t0)
-            q22, kp, ok = place_grasps(self.hand, env, g.wrist_pos, g.wrist_rot, g.qpos)
-            feasible = np.flatnonzero(ok.numpy())
-            if len(feasible) == 0:
-                return dict(rec, status="failed", reason=f"unreachable: none of the {len(g)} grasps of {asset.object_id} clears the table in this pose",
-                            seconds=time.perf_counter() - t0)
-            grasp_index = int(rng.choice(feasible))
-            target_q = q22[grasp_index].numpy().astype(np.float32)
-            cost = grasp_cost(kp[grasp_index], p1, self.cem_cfg.lam)
-        else:
-            cost = palm_cost(p1, self.cem_cfg.lam)
+        target = self._target(asset, seed, rng, obs)
+        if isinstance(target, str):
+            return dict(rec, status="failed", reason=target, seconds=time.perf_counter() - t0)
+        target_q, grasp_index, cost, obs, p1 = target
         t_grasp = time.perf_counter() - t_grasp
 
-        states = [u.get_state_dict()]
-        observations = [{k: v[0].cpu().numpy() for k, v in obs.items()}]
-        actions, rewards, terms, truncs, succ, fail, touch, obj_moves = [], [], [], [], [], [], [], []
-        max_steps = min(self.cem_cfg.max_steps, self.max_episode_steps)
-
-        def now_cost() -> float:
-            return float(cost(u.agent.keypoint_positions().cpu().float(), u.object_position().cpu().float())[0])
-
-        def execute(a: np.ndarray) -> bool:
-            o, r, te, tr, info = env.step(torch.as_tensor(a)[None])
-            actions.append(a.astype(np.float32))
-            observations.append({k: v[0].cpu().numpy() for k, v in o.items()})
-            states.append(u.get_state_dict())
-            rewards.append(float(r[0]))
-            terms.append(bool(te[0]))
-            truncs.append(bool(tr[0]))
-            succ.append(bool(info["success"][0]))
-            fail.append(bool(info["fail"][0]))
-            touch.append(bool(info["touching"][0]))
-            obj_moves.append(float((u.object_position()[0].cpu().float() - p1).norm()))
-            return bool(te[0]) or bool(tr[0])
-
-        c = now_cost()
-        done = False
-        if self.spec.planner == "cem":
-            planner = CEMPlanner(self.sim, cost, 22, self.cem_cfg, rng)
-            best, since = c, 0
-            while c >= self.spec.delta and len(actions) < max_steps and since < self.cem_cfg.patience:
-                a, _ = planner.act(u.get_state_dict())
-                done = execute(a)
-                c = now_cost()
-                best, since = (c, 0) if c < 0.98 * best else (best, since + 1)
-                if done:
-                    break
-        else:
-            t_rrt = time.perf_counter()
-            path = self._rrt_path(target_q, rng, asset)
-            self.sim.seconds += time.perf_counter() - t_rrt
-            if path is None:
-                return dict(rec, status="failed", reason="RRT found no collision-free path", seconds=time.perf_counter() - t0)
-            from ilad_bench.tasks.agents import floating_allegro as fa
-
-            scale = fa.delta_scale()
-            cursor = 0
-            while c >= self.spec.delta and len(actions) < max_steps:
-                qpos = u.agent.robot.get_qpos()[0].cpu().numpy()
-                a, cursor = track_action(qpos, path, cursor, scale)
-                done = execute(a)
-                c = now_cost()
-                if done:
-                    break
-        reach_steps = len(actions)
-        if c < self.spec.delta and actions and not done:
-            base, fingers = closing_targets(target_q, self.spec.squeeze)
-            for t in range(self.spec.close_steps + self.spec.hold_steps):
-                if len(actions) >= self.max_episode_steps or self._close_step(execute, base if t < self.spec.close_steps else None, fingers):
-                    break
-        end_cost = now_cost()
-        p_now = u.object_position()[0].cpu().float()
-        disp = float((p_now - p1).norm())
-        max_disp = float(max([disp] + obj_moves))
-        rec.update(cost=c, steps=len(actions), reach_steps=reach_steps, end_cost=end_cost, object_displacement=disp,
+        ep = _Recording(self.env, obs, p1)
+        c, done, reason = self._reach(ep, cost, target_q, rng, asset)
+        if reason is not None:
+            return dict(rec, status="failed", reason=reason, seconds=time.perf_counter() - t0)
+        reach_steps = len(ep.actions)
+        if c < self.spec.delta and ep.actions and not done:
+            self._close(ep, target_q)
+        end_cost = self._cost_now(cost)
+        disp = ep.displacement()
+        max_disp = float(max([disp] + ep.obj_moves))
+        rec.update(cost=c, steps=len(ep.actions), reach_steps=reach_steps, end_cost=end_cost, object_displacement=disp,
                    max_object_displacement=max_disp, seconds=time.perf_counter() - t0, plan_seconds=self.sim.seconds,
                    grasp_seconds=t_grasp, grasp_index=grasp_index)
         if c >= self.spec.delta:
-            return dict(rec, status="failed", reason=f"cost {c:.4f} still above delta {self.spec.delta} after {len(actions)} steps")
-        if not actions:
+            return dict(rec, status="failed", reason=f"cost {c:.4f} still above delta {self.spec.delta} after {len(ep.actions)} steps")
+        if not ep.actions:
             return dict(rec, status="failed", reason=f"cost {c:.4f} already below delta at the reset: nothing to demonstrate")
         episode = {
             "episode_seed": seed,
             "reset_kwargs": {"seed": seed, "options": {}},
             "control_mode": CONTROL_MODE,
-            "elapsed_steps": len(actions),
-            "success": succ[-1],
-            "fail": fail[-1],
+            "elapsed_steps": len(ep.actions),
+            "success": ep.succ[-1],
+            "fail": ep.fail[-1],
             "object_id": asset.object_id,
             "grasp_index": grasp_index,
             "target_qpos": target_q.tolist(),
             "final_cost": c,
             "reach_steps": reach_steps,
             "end_cost": end_cost,
-            "touching_at_end": touch[-1],
+            "touching_at_end": ep.touch[-1],
             "object_displacement": disp,
             "max_object_displacement": max_disp,
             "reached": True,
             "attempt": index,
         }
-        arrays = {
-            "obs": {k: np.stack([o[k] for o in observations]) for k in observations[0]},
-            "actions": np.stack(actions),
-            "rewards": np.asarray(rewards, dtype=np.float32),
-            "terminated": np.asarray(terms),
-            "truncated": np.asarray(truncs),
-            "success": np.asarray(succ),
-            "fail": np.asarray(fail),
-            "touching": np.asarray(touch),
-            "env_states": stack_states(states),
-            "target_qpos": target_q,
-        }
-        write_part(parts_dir / f"attempt-{index:05d}.h5", episode, arrays, self.env_info())
+        write_part(parts_dir / f"attempt-{index:05d}.h5", episode, ep.arrays(target_q), self.env_info())
         rec["seconds"] = time.perf_counter() - t0
         return dict(rec, status="ok")
+
+    def _target(self, asset, seed: int, rng: np.random.Generator,
+                obs: dict) -> tuple[np.ndarray, int, Callable, dict, torch.Tensor] | str:
+        """(target joints (NaN without grasp poses), grasp index (-1 without), the planning cost,
+        the observation to start from, the object's start position), or the reason the attempt
+        fails. With grasp poses: a
+        feasible grasp of the object's resting pose drawn with `rng` and the keypoint cost of
+        Sec. 4.1; without: the palm-to-object cost (Tab. 3 ablation). Synthesizing grasps in
+        this process restarts the attempt (fresh scenes, the seed again)."""
+        from ilad_bench.demos.sim import place_grasps, rest_index_of
+
+        env, u = self.env, self.env.unwrapped
+        p1 = u.object_position()[0].cpu().float()
+        if not self.spec.grasp_pose:
+            return np.full(22, np.nan, dtype=np.float32), -1, palm_cost(p1, self.cem_cfg.lam), obs, p1
+        rest = rest_index_of(env, asset)
+        if f"{asset.object_id}/{rest}" not in self._grasps:
+            # Synthesis and validation (first use of this object's pose in this process)
+            # build their own scenes and draw from the global RNGs: start this attempt over
+            # from fresh scenes and seeds, as a process that found the grasps cached would.
+            self.grasps_for(asset, rest)
+            self._start_attempt(seed)
+            env, u = self.env, self.env.unwrapped
+            obs, _ = env.reset(seed=seed)
+            p1 = u.object_position()[0].cpu().float()
+        g = self.grasps_for(asset, rest).grasps
+        if len(g) == 0:
+            return f"no valid grasp for {asset.object_id}"
+        q22, kp, ok = place_grasps(self.hand, env, g.wrist_pos, g.wrist_rot, g.qpos)
+        feasible = np.flatnonzero(ok.numpy())
+        if len(feasible) == 0:
+            return f"unreachable: none of the {len(g)} grasps of {asset.object_id} clears the table in this pose"
+        grasp_index = int(rng.choice(feasible))
+        return q22[grasp_index].numpy().astype(np.float32), grasp_index, grasp_cost(kp[grasp_index], p1, self.cem_cfg.lam), obs, p1
+
+    def _cost_now(self, cost: Callable) -> float:
+        """The planning cost of the current state (keypoints and object position)."""
+        u = self.env.unwrapped
+        return float(cost(u.agent.keypoint_positions().cpu().float(), u.object_position().cpu().float())[0])
+
+    def _reach(self, ep: "_Recording", cost: Callable, target_q: np.ndarray, rng: np.random.Generator,
+               asset) -> tuple[float, bool, str | None]:
+        """Plan toward the target until the cost is below delta, the step budget is spent, or
+        (CEM) the cost stops improving for `patience` steps; every step is recorded in `ep`.
+        Returns (cost reached, whether the episode ended, the reason the attempt fails or None)."""
+        u = self.env.unwrapped
+        max_steps = min(self.cem_cfg.max_steps, self.max_episode_steps)
+        c = self._cost_now(cost)
+        done = False
+        if self.spec.planner == "cem":
+            planner = CEMPlanner(self.sim, cost, 22, self.cem_cfg, rng)
+            best, since = c, 0
+            while c >= self.spec.delta and len(ep.actions) < max_steps and since < self.cem_cfg.patience:
+                a, _ = planner.act(u.get_state_dict())
+                done = ep.execute(a)
+                c = self._cost_now(cost)
+                best, since = (c, 0) if c < 0.98 * best else (best, since + 1)
+                if done:
+                    break
+            return c, done, None
+        t_rrt = time.perf_counter()
+        path = self._rrt_path(target_q, rng, asset)
+        self.sim.seconds += time.perf_counter() - t_rrt
+        if path is None:
+            return c, done, "RRT found no collision-free path"
+        from ilad_bench.tasks.agents import floating_allegro as fa
+
+        scale = fa.delta_scale()
+        cursor = 0
+        while c >= self.spec.delta and len(ep.actions) < max_steps:
+            qpos = u.agent.robot.get_qpos()[0].cpu().numpy()
+            a, cursor = track_action(qpos, path, cursor, scale)
+            done = ep.execute(a)
+            c = self._cost_now(cost)
+            if done:
+                break
+        return c, done, None
+
+    def _close(self, ep: "_Recording", target_q: np.ndarray) -> None:
+        """The demo's end (issue 11 C): the base to the target grasp's wrist, the fingers closed
+        past it (`spec.squeeze`) over `close_steps`, then held for `hold_steps`."""
+        base, fingers = closing_targets(target_q, self.spec.squeeze)
+        for t in range(self.spec.close_steps + self.spec.hold_steps):
+            if len(ep.actions) >= self.max_episode_steps or self._close_step(ep.execute, base if t < self.spec.close_steps else None, fingers):
+                break
 
     def _close_step(self, execute: Callable[[np.ndarray], bool], base: np.ndarray | None, fingers: np.ndarray) -> bool:
         """Execute one step of the closing phase: the base toward `base` (None: held where it
