@@ -107,6 +107,20 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
+def without_new_defaults(obj: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+    """A copy of `obj` without the keys that `defaults` lists (nested dicts key by key) while
+    they hold that default: a setting added after hashes of `obj` existed leaves those hashes
+    as they were until someone changes it. The one compatibility rule of the suite's hashes
+    (run configs, `harness.common.NEW_DEFAULTS`; demo dataset keys, `DemoSpec.config`)."""
+    out = dict(obj)
+    for key, default in defaults.items():
+        if isinstance(default, dict) and isinstance(out.get(key), dict):
+            out[key] = without_new_defaults(out[key], default)
+        elif key in out and out[key] == default:
+            del out[key]
+    return out
+
+
 def hash_json(obj: Any) -> str:
     """Hex SHA-256 of the canonical JSON form of `obj` (sorted keys, no whitespace)."""
     return sha256_bytes(json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_json_default).encode())

@@ -50,3 +50,12 @@ def test_atomic_write_video_keeps_format_and_leaves_no_temporary(tmp_path) -> No
     io.atomic_write_video(out, frames, fps=10)
     assert len(imageio.mimread(out)) == 5
     assert [f.name for f in tmp_path.iterdir()] == ["clip.mp4"]
+
+
+def test_without_new_defaults_drops_only_keys_at_their_default() -> None:
+    from ilad_bench.io import without_new_defaults
+
+    obj = {"a": 1, "b": "best", "cem": {"execute": "best", "n": 3}, "demos": {"execute": "mean"}}
+    out = without_new_defaults(obj, {"b": "best", "cem": {"execute": "best"}, "demos": {"execute": "best"}, "missing": 0})
+    assert out == {"a": 1, "cem": {"n": 3}, "demos": {"execute": "mean"}}  # a changed setting stays hashed
+    assert obj["cem"] == {"execute": "best", "n": 3} and obj["b"] == "best"  # the input is left as it was

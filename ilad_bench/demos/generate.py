@@ -36,7 +36,7 @@ from ilad_bench.demos.sim import CONTROL_MODE
 from ilad_bench.demos.synthesis import SynthesisConfig
 from ilad_bench.demos.validate import ValidationConfig
 from ilad_bench.errors import IladBenchError, unknown_choice
-from ilad_bench.io import hash_json
+from ilad_bench.io import hash_json, without_new_defaults
 
 PLANNERS = ("cem", "rrt")
 #: DemoSpec fields of the closing phase (in the dataset key only when it is on).
@@ -173,16 +173,11 @@ class DemoSpec:
         # recorded under one mean something else under the other. v1 keys stay as they were.
         if INTERFACE_VERSION[CONTROL_MODE] != 1:
             physics["interface"] = interface_key(CONTROL_MODE)
-        spec = dataclasses.asdict(self)
-        for key, default in (("backend", "physx_cpu"), ("execute", "best")):
-            if spec[key] == default:  # defaults leave the hash of earlier datasets alone
-                del spec[key]
+        spec = without_new_defaults(dataclasses.asdict(self), {"backend": "physx_cpu", "execute": "best"})
         if not self.closes:  # no closing phase: the key of the datasets made before it existed
             for key in CLOSING_KEYS:
                 del spec[key]
-        profile = dataclasses.asdict(get_profile(self.profile))
-        if profile["cem"]["execute"] == "best":
-            del profile["cem"]["execute"]
+        profile = without_new_defaults(dataclasses.asdict(get_profile(self.profile)), {"cem": {"execute": "best"}})
         from ilad_bench.demos.library import LIBRARY_VERSION
 
         # v3: attempts are pure functions of their index (fresh scenes and seeds per attempt) and

@@ -8,6 +8,7 @@ from __future__ import annotations
 import re
 from typing import Any
 
+from ilad_bench.io import without_new_defaults
 from ilad_bench.profiles import for_method
 
 #: The final result of a job, written last and atomically: its presence means done.
@@ -28,11 +29,7 @@ def settings_view(config: dict[str, Any]) -> dict[str, Any]:
     """A run's resolved config as the hashes see it: the profile cut to the run's own method
     (`profiles.for_method`; earlier runs stored every method's section) and the `NEW_DEFAULTS`
     left out at their default value."""
-    prof = for_method(config["profile"], config["method"])
-    for section, defaults in NEW_DEFAULTS.items():
-        for k, v in defaults.items():
-            if prof.get(section, {}).get(k, v) == v:
-                prof.get(section, {}).pop(k, None)
+    prof = without_new_defaults(for_method(config["profile"], config["method"]), NEW_DEFAULTS)
     return {**{k: v for k, v in config.items() if k != "config_hash"}, "profile": prof}
 
 
