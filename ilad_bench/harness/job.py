@@ -420,23 +420,26 @@ def run_job(job: Job) -> dict[str, Any]:
         run_dir = resolved[3]
         return _run_job(job, resolved)
     except Exception as e:  # noqa: BLE001 - a failed job must not stop the sweep
-        summary = {"job": job.name, "status": "failed", "error": failure_line(e), "traceback": traceback.format_exc()}
-        log = None if run_dir is None else _record_failure(run_dir, job.command, summary)
-        return summary if log is None else {**summary, "log": str(log)}
+        return _failed(job, run_dir, failure_line(e), traceback.format_exc())
 
 
 def lost_job(job: Job, cause: BaseException) -> dict[str, Any]:
     """The failure summary of a job whose worker process died (`procs.WorkerDied`): the job could
     not record it itself, so it is recorded here, in the parent, as `run_job` records failures
     (log.txt, failed.json); the next run resumes the job from its newest checkpoint."""
-    summary = {"job": job.name, "status": "failed",
-               "error": f"{cause}; the next `ilad-bench run` resumes it from its newest checkpoint",
-               "traceback": f"{type(cause).__name__}: {cause} (the process died; no traceback)\n"}
     try:
-        run_dir = job.resolve()[3]
+        run_dir: Path | None = job.resolve()[3]
     except Exception:  # noqa: BLE001 - the summary alone still reports the death
-        return summary
-    log = _record_failure(run_dir, job.command, summary)
+        run_dir = None
+    return _failed(job, run_dir, f"{cause}; the next `ilad-bench run` resumes it from its newest checkpoint",
+                   f"{type(cause).__name__}: {cause} (the process died; no traceback)\n")
+
+
+def _failed(job: Job, run_dir: Path | None, error: str, tb: str) -> dict[str, Any]:
+    """A failed job's summary ({job, status, error, traceback}, and `log` when the failure is
+    recorded in the run folder: `_record_failure`; nothing is recorded without one)."""
+    summary = {"job": job.name, "status": "failed", "error": error, "traceback": tb}
+    log = None if run_dir is None else _record_failure(run_dir, job.command, summary)
     return summary if log is None else {**summary, "log": str(log)}
 
 
