@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 from pathlib import Path
+from typing import Literal
 
 import tyro
 
@@ -14,14 +15,19 @@ from ilad_bench.errors import IladBenchError
 
 @dataclasses.dataclass
 class PlotConfig:
-    """Plot learning curves: return on training objects (the harness's evaluation during
-    training) against update iterations, mean ± std over seeds per method, normalized to the
-    same [0, 1] range per category, one panel per category (as the paper's Fig. 5)."""
+    """Plot learning curves on training objects (the harness's evaluation during training)
+    against update iterations, mean ± std over seeds per method, one panel per category (as the
+    paper's Fig. 5). `--metric return` normalizes returns to the same [0, 1] range per category;
+    `--metric success` draws success_at_end as it is, names each method's final success on
+    unseen test objects in its legend, and draws untrained reference runs found below --runs
+    (the scripted oracle: the task's ceiling) as dashed lines."""
 
     out: Path
     """Image file to write (.png, .pdf or .svg)."""
     runs: Path | None = None
     """Folder searched for run folders (default: $ILAD_BENCH_RUNS, i.e. runs/)."""
+    metric: Literal["return", "success"] = "return"
+    """What the curves show: normalized return (the paper's Fig. 5) or success_at_end."""
 
 
 def main(argv: list[str]) -> int:
@@ -30,11 +36,12 @@ def main(argv: list[str]) -> int:
 
     cfg = tyro.cli(PlotConfig, args=argv, prog="ilad-bench plot")
     root = cfg.runs if cfg.runs is not None else paths.runs_dir()
-    found, skipped = curves.load_curves(root)
-    for line in skipped:
+    data = curves.load_curves(root, cfg.metric)
+    for line in data.skipped:
         print(f"warning: {line}", file=sys.stderr)
-    if not found:
+    if not data.curves:
         raise IladBenchError(f"no learning curves below {root}: run `ilad-bench run` first (metrics.csv per run folder)")
-    curves.plot(curves.summarize(found), cfg.out)
-    print(f"wrote {cfg.out} ({len(found)} curves)", file=sys.stderr)
+    curves.plot(data, cfg.out, cfg.metric)
+    lines = f", {len(data.references)} reference lines" if cfg.metric == "success" else ""
+    print(f"wrote {cfg.out} ({len(data.curves)} curves{lines})", file=sys.stderr)
     return 0

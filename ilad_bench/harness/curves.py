@@ -1,87 +1,153 @@
-"""Learning curves (paper Fig. 5): return on training objects against update iterations, mean
-and spread over seeds per method, normalized to [0, 1] per category so categories compare."""
+"""Learning curves (paper Fig. 5): return (or success) on training objects against update
+iterations, mean and spread over seeds per method, one panel per category. Returns are
+normalized to [0, 1] per category so categories compare; success rates already share that range
+and are drawn as they are, with each method's final success on unseen test objects and the
+ceiling of untrained reference methods (the scripted oracle) beside the curves."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ilad_bench.assets.categories import CATEGORIES
+from ilad_bench.errors import IladBenchError
+from ilad_bench.harness.common import RESULT_FILE
 from ilad_bench.harness.results import run_dirs
 from ilad_bench.io import read_json
 
-#: Curve columns in order of preference: the harness's deterministic evaluation on training
-#: objects, then the method's own training return.
-CURVE_COLUMNS = ("eval_train/return", "train/return")
+
+@dataclasses.dataclass(frozen=True)
+class CurveMetric:
+    """What a curve shows."""
+
+    columns: tuple[str, ...]
+    """metrics.csv columns in order of preference: the harness's deterministic evaluation on
+    training objects, then the method's own training figure."""
+    normalize: bool
+    """Min-max normalize per category (returns differ in scale between categories)."""
+    ylabel: str
 
 
-def load_curves(root: Path) -> tuple[dict[tuple[str, str], list[Any]], list[str]]:
-    """{(label, category): [pandas Series (iteration -> return), one per seed]} from every run
-    folder below `root` with a metrics.csv (finished or not), and warnings for unreadable ones."""
+CURVE_METRICS: dict[str, CurveMetric] = {
+    "return": CurveMetric(("eval_train/return", "train/return"), True, "normalized return (train objects)"),
+    "success": CurveMetric(("eval_train/success_at_end", "train/success_rate"), False, "success_at_end (train objects)"),
+}
+
+Key = tuple[str, str]
+"""(label, category)."""
+
+
+@dataclasses.dataclass
+class CurveData:
+    """Everything a figure draws, read from run folders."""
+
+    curves: dict[Key, list[Any]] = dataclasses.field(default_factory=dict)
+    """Per (label, category): one pandas Series (iteration -> value) per seed."""
+    test: dict[Key, list[float]] = dataclasses.field(default_factory=dict)
+    """success_at_end on unseen test objects of the runs with a curve that have finished."""
+    references: dict[Key, list[float]] = dataclasses.field(default_factory=dict)
+    """success_at_end on test objects of finished runs without a curve (untrained methods such as
+    the scripted oracle: the task's ceiling)."""
+    skipped: list[str] = dataclasses.field(default_factory=list)
+    """One warning line per unreadable run folder."""
+
+
+def curve_metric(name: str) -> CurveMetric:
+    """The CurveMetric called `name`, or an error naming the choices."""
+    try:
+        return CURVE_METRICS[name]
+    except KeyError:
+        raise IladBenchError(f"unknown curve metric {name!r}: choose one of {', '.join(CURVE_METRICS)}") from None
+
+
+def load_curves(root: Path, metric: str = "return") -> CurveData:
+    """Curves of `metric` from every run folder below `root` with a metrics.csv (finished or
+    not), final test successes, and reference lines from finished runs without a metrics.csv."""
     import pandas as pd
 
-    curves: dict[tuple[str, str], list[Any]] = {}
-    skipped: list[str] = []
+    m = curve_metric(metric)
+    data = CurveData()
     for d in run_dirs(root):
-        if not (d / "metrics.csv").exists():
-            continue
         try:
             cfg = read_json(d / "config.json")
-            df = pd.read_csv(d / "metrics.csv", index_col="iteration")
+            key = (str(cfg.get("label", cfg.get("method", "?"))), str(cfg["category"]))
+            result = read_json(d / RESULT_FILE) if (d / RESULT_FILE).exists() else None
+            df = pd.read_csv(d / "metrics.csv", index_col="iteration") if (d / "metrics.csv").exists() else None
         except (OSError, ValueError, KeyError) as e:
-            skipped.append(f"skipping run folder {d}: {type(e).__name__}: {e}")
+            data.skipped.append(f"skipping run folder {d}: {type(e).__name__}: {e}")
             continue
-        col = next((c for c in CURVE_COLUMNS if c in df.columns and df[c].notna().any()), None)
+        if df is None:
+            if result is not None:
+                data.references.setdefault(key, []).append(float(result["success_at_end"]))
+            continue
+        col = next((c for c in m.columns if c in df.columns and df[c].notna().any()), None)
         if col is None:
-            skipped.append(f"skipping run folder {d}: no return column ({', '.join(CURVE_COLUMNS)})")
+            data.skipped.append(f"skipping run folder {d}: no {metric} column ({', '.join(m.columns)})")
             continue
-        label = cfg.get("label", cfg.get("method", "?"))
-        curves.setdefault((label, cfg["category"]), []).append(df[col].dropna())
-    return curves, skipped
+        data.curves.setdefault(key, []).append(df[col].dropna())
+        if result is not None:
+            data.test.setdefault(key, []).append(float(result["success_at_end"]))
+    return data
 
 
-def summarize(curves: dict[tuple[str, str], list[Any]]) -> dict[tuple[str, str], dict[str, np.ndarray]]:
-    """Per (label, category): iterations, mean and std over seeds, normalized per category by
-    the lowest and highest mean return of any method on that category."""
+def summarize(curves: dict[Key, list[Any]], normalize: bool = True) -> dict[Key, dict[str, np.ndarray]]:
+    """Per (label, category): iterations, mean and std over seeds (population std), and the
+    drawn values `norm_mean` / `norm_std`: when `normalize`, scaled per category by the lowest
+    and highest mean of any method on that category; otherwise the mean and std themselves."""
     import pandas as pd
 
-    out: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+    out: dict[Key, dict[str, np.ndarray]] = {}
     for key, series in curves.items():
         df = pd.concat(series, axis=1)
         out[key] = {"iteration": df.index.to_numpy(), "mean": df.mean(axis=1).to_numpy(),
                     "std": df.std(axis=1, ddof=0).to_numpy(), "n": np.asarray(df.notna().sum(axis=1))}
     for cat in {c for _, c in out}:
         keys = [k for k in out if k[1] == cat]
-        lo = min(float(np.nanmin(out[k]["mean"])) for k in keys)
-        hi = max(float(np.nanmax(out[k]["mean"])) for k in keys)
-        span = hi - lo if hi > lo else 1.0
+        lo, span = 0.0, 1.0
+        if normalize:
+            lo = min(float(np.nanmin(out[k]["mean"])) for k in keys)
+            hi = max(float(np.nanmax(out[k]["mean"])) for k in keys)
+            span = hi - lo if hi > lo else 1.0
         for k in keys:
             out[k]["norm_mean"] = (out[k]["mean"] - lo) / span
             out[k]["norm_std"] = out[k]["std"] / span
     return out
 
 
-def plot(summary: dict[tuple[str, str], dict[str, np.ndarray]], out: Path) -> Path:
-    """Draw one panel per category (Agg backend) and save to `out`."""
+def plot(data: CurveData, out: Path, metric: str = "return") -> Path:
+    """Draw one panel per category (Agg backend) and save to `out`. For `success`, each label
+    names its mean final test success, and reference methods are dashed horizontal lines."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    m = curve_metric(metric)
+    summary = summarize(data.curves, m.normalize)
     cats = sorted({c for _, c in summary}, key=lambda c: CATEGORIES.index(c) if c in CATEGORIES else 99)
     fig, axes = plt.subplots(1, len(cats), figsize=(4.2 * len(cats), 3.4), squeeze=False)
     for ax, cat in zip(axes[0], cats):
         for (label, c), s in sorted(summary.items()):
             if c != cat:
                 continue
-            line, = ax.plot(s["iteration"], s["norm_mean"], label=f"{label} (n={int(s['n'].max())})")
+            name = f"{label} (n={int(s['n'].max())})"
+            if metric == "success" and data.test.get((label, c)):
+                name += f", test {np.mean(data.test[(label, c)]):.2f}"
+            line, = ax.plot(s["iteration"], s["norm_mean"], label=name)
             ax.fill_between(s["iteration"], s["norm_mean"] - s["norm_std"], s["norm_mean"] + s["norm_std"],
                             color=line.get_color(), alpha=0.2)
+        if metric == "success":
+            for (label, c), values in sorted(data.references.items()):
+                if c == cat:
+                    ax.axhline(float(np.mean(values)), color="0.4", linestyle="--", linewidth=1,
+                               label=f"{label}, test {np.mean(values):.2f} (n={len(values)})")
+            ax.set_ylim(-0.02, 1.02)
         ax.set_title(cat.capitalize())
         ax.set_xlabel("iteration")
-        ax.set_ylabel("normalized return (train objects)")
+        ax.set_ylabel(m.ylabel)
         ax.legend(fontsize=7)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,67 @@
+"""Learning-curve statistics and the run folders they are read from (harness/curves.py)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ilad_bench.errors import IladBenchError
+from ilad_bench.harness import curves
+
+
+def test_summarize_mean_std_and_per_category_normalization() -> None:
+    a = [pd.Series([0.0, 10.0], index=[0, 5]), pd.Series([2.0, 14.0], index=[0, 5])]  # means 1, 12; stds 1, 2
+    b = [pd.Series([4.0, 4.0], index=[0, 5])]
+    other = [pd.Series([100.0, 300.0], index=[0, 5])]  # another category: its own range
+    s = curves.summarize({("A", "bottle"): a, ("B", "bottle"): b, ("A", "can"): other})
+    np.testing.assert_allclose(s[("A", "bottle")]["mean"], [1.0, 12.0])
+    np.testing.assert_allclose(s[("A", "bottle")]["std"], [1.0, 2.0])
+    np.testing.assert_allclose(s[("A", "bottle")]["norm_mean"], [0.0, 1.0])  # (m - 1) / 11
+    np.testing.assert_allclose(s[("A", "bottle")]["norm_std"], [1 / 11, 2 / 11])
+    np.testing.assert_allclose(s[("B", "bottle")]["norm_mean"], [3 / 11, 3 / 11])
+    np.testing.assert_allclose(s[("A", "can")]["norm_mean"], [0.0, 1.0])
+    assert list(s[("A", "bottle")]["n"]) == [2, 2]
+    raw = curves.summarize({("A", "bottle"): a, ("B", "bottle"): b}, normalize=False)
+    np.testing.assert_allclose(raw[("A", "bottle")]["norm_mean"], [1.0, 12.0])
+    np.testing.assert_allclose(raw[("B", "bottle")]["norm_std"], [0.0, 0.0])
+
+
+def _run(root: Path, name: str, label: str, success: float | None, metrics: str | None) -> None:
+    d = root / name / "bottle" / "seed0"
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"label": label, "method": name, "category": "bottle"}))
+    if success is not None:
+        (d / "eval_test.json").write_text(json.dumps({"success_at_end": success}))
+    if metrics is not None:
+        (d / "metrics.csv").write_text(metrics)
+
+
+def test_load_curves_reads_curves_test_success_and_reference_lines(tmp_path: Path) -> None:
+    _run(tmp_path, "m", "Method", 0.36, "iteration,train/success_rate,eval_train/success_at_end,eval_train/return\n"
+         "0,0.0,0.1,5\n1,0.2,,7\n2,0.4,0.3,9\n")
+    _run(tmp_path, "unfinished", "Unfinished", None, "iteration,train/success_rate\n0,0.5\n")
+    _run(tmp_path, "scripted", "Oracle", 0.72, None)
+    _run(tmp_path, "empty", "Empty", None, None)  # started, nothing written: neither curve nor line
+    (tmp_path / "bad" / "bottle" / "seed0").mkdir(parents=True)
+    (tmp_path / "bad" / "bottle" / "seed0" / "config.json").write_text("{not json")
+
+    data = curves.load_curves(tmp_path, "success")
+    (series,) = data.curves[("Method", "bottle")]
+    assert series.to_dict() == {0: 0.1, 2: 0.3}  # the evaluation column is preferred; gaps dropped
+    (fallback,) = data.curves[("Unfinished", "bottle")]  # no evaluation yet: the training figure
+    assert fallback.to_dict() == {0: 0.5}
+    assert data.test == {("Method", "bottle"): [0.36]}
+    assert data.references == {("Oracle", "bottle"): [0.72]}
+    assert len(data.skipped) == 1 and "bad" in data.skipped[0]
+
+    ret = curves.load_curves(tmp_path, "return")
+    assert ret.curves[("Method", "bottle")][0].to_dict() == {0: 5, 1: 7, 2: 9}
+    assert ("Unfinished", "bottle") not in ret.curves and any("unfinished" in s and "no return column" in s for s in ret.skipped)
+    out = curves.plot(data, tmp_path / "fig" / "s.png", "success")
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(IladBenchError, match="unknown curve metric 'speed': choose one of return, success"):
+        curves.load_curves(tmp_path, "speed")
