@@ -35,7 +35,8 @@ def _run(root: Path, name: str, label: str, success: float | None, metrics: str 
     d.mkdir(parents=True)
     (d / "config.json").write_text(json.dumps({"label": label, "method": name, "category": "bottle"}))
     if success is not None:
-        (d / "eval_test.json").write_text(json.dumps({"success_at_end": success}))
+        (d / "eval_test.json").write_text(json.dumps({"method": name, "label": label, "category": "bottle", "seed": 0,
+                                                      "success_at_end": success, "success_once": success}))
     if metrics is not None:
         (d / "metrics.csv").write_text(metrics)
 
@@ -48,6 +49,8 @@ def test_load_curves_reads_curves_test_success_and_reference_lines(tmp_path: Pat
     _run(tmp_path, "empty", "Empty", None, None)  # started, nothing written: neither curve nor line
     (tmp_path / "bad" / "bottle" / "seed0").mkdir(parents=True)
     (tmp_path / "bad" / "bottle" / "seed0" / "config.json").write_text("{not json")
+    _run(tmp_path, "broken", "Broken", None, "iteration,eval_train/success_at_end\n0,0.2\n")
+    (tmp_path / "broken" / "bottle" / "seed0" / "eval_test.json").write_text('{"success_at_end": 2.0}')
 
     data = curves.load_curves(tmp_path, "success")
     (series,) = data.curves[("Method", "bottle")]
@@ -56,7 +59,11 @@ def test_load_curves_reads_curves_test_success_and_reference_lines(tmp_path: Pat
     assert fallback.to_dict() == {0: 0.5}
     assert data.test == {("Method", "bottle"): [0.36]}
     assert data.references == {("Oracle", "bottle"): [0.72]}
-    assert len(data.skipped) == 1 and "bad" in data.skipped[0]
+    # a malformed result is reported and left out; its run's curve is still drawn
+    assert data.curves[("Broken", "bottle")][0].to_dict() == {0: 0.2}
+    assert len(data.skipped) == 2
+    assert any(s.startswith("skipping run folder") and "/bad/" in s for s in data.skipped)
+    assert any("test result" in s and "broken" in s and "malformed" in s for s in data.skipped)
 
     ret = curves.load_curves(tmp_path, "return")
     assert ret.curves[("Method", "bottle")][0].to_dict() == {0: 5, 1: 7, 2: 9}

@@ -42,6 +42,6 @@ def main(argv: list[str]) -> int:
     if not data.curves:
         raise IladBenchError(f"no learning curves below {root}: run `ilad-bench run` first (metrics.csv per run folder)")
     curves.plot(data, cfg.out, cfg.metric)
-    lines = f", {len(data.references)} reference lines" if cfg.metric == "success" else ""
+    lines = f", {len(data.references)} reference lines" if curves.curve_metric(cfg.metric).with_test else ""
     print(f"wrote {cfg.out} ({len(data.curves)} curves{lines})", file=sys.stderr)
     return 0

@@ -15,7 +15,7 @@ import numpy as np
 from ilad_bench.assets.categories import CATEGORIES
 from ilad_bench.errors import IladBenchError
 from ilad_bench.harness.common import RESULT_FILE
-from ilad_bench.harness.results import run_dirs
+from ilad_bench.harness.results import load_result, run_dirs
 from ilad_bench.io import read_json
 
 
@@ -28,12 +28,15 @@ class CurveMetric:
     training objects, then the method's own training figure."""
     normalize: bool
     """Min-max normalize per category (returns differ in scale between categories)."""
+    with_test: bool
+    """On the test objects' scale: name each method's final test success in its legend and draw
+    reference runs (the oracle's ceiling) as lines."""
     ylabel: str
 
 
 CURVE_METRICS: dict[str, CurveMetric] = {
-    "return": CurveMetric(("eval_train/return", "train/return"), True, "normalized return (train objects)"),
-    "success": CurveMetric(("eval_train/success_at_end", "train/success_rate"), False, "success_at_end (train objects)"),
+    "return": CurveMetric(("eval_train/return", "train/return"), True, False, "normalized return (train objects)"),
+    "success": CurveMetric(("eval_train/success_at_end", "train/success_rate"), False, True, "success_at_end (train objects)"),
 }
 
 Key = tuple[str, str]
@@ -52,7 +55,7 @@ class CurveData:
     """success_at_end on test objects of finished runs without a curve (untrained methods such as
     the scripted oracle: the task's ceiling)."""
     skipped: list[str] = dataclasses.field(default_factory=list)
-    """One warning line per unreadable run folder."""
+    """One warning line per unreadable run folder (or unreadable result of a drawn curve)."""
 
 
 def curve_metric(name: str) -> CurveMetric:
@@ -74,14 +77,19 @@ def load_curves(root: Path, metric: str = "return") -> CurveData:
         try:
             cfg = read_json(d / "config.json")
             key = (str(cfg.get("label", cfg.get("method", "?"))), str(cfg["category"]))
-            result = read_json(d / RESULT_FILE) if (d / RESULT_FILE).exists() else None
             df = pd.read_csv(d / "metrics.csv", index_col="iteration") if (d / "metrics.csv").exists() else None
         except (OSError, ValueError, KeyError) as e:
             data.skipped.append(f"skipping run folder {d}: {type(e).__name__}: {e}")
             continue
+        result = None
+        if (d / RESULT_FILE).exists():
+            try:
+                result = load_result(d).success_at_end
+            except ValueError as e:
+                data.skipped.append(f"skipping the test result of {d}: {e}")
         if df is None:
             if result is not None:
-                data.references.setdefault(key, []).append(float(result["success_at_end"]))
+                data.references.setdefault(key, []).append(result)
             continue
         col = next((c for c in m.columns if c in df.columns and df[c].notna().any()), None)
         if col is None:
@@ -89,7 +97,7 @@ def load_curves(root: Path, metric: str = "return") -> CurveData:
             continue
         data.curves.setdefault(key, []).append(df[col].dropna())
         if result is not None:
-            data.test.setdefault(key, []).append(float(result["success_at_end"]))
+            data.test.setdefault(key, []).append(result)
     return data
 
 
@@ -118,8 +126,9 @@ def summarize(curves: dict[Key, list[Any]], normalize: bool = True) -> dict[Key,
 
 
 def plot(data: CurveData, out: Path, metric: str = "return") -> Path:
-    """Draw one panel per category (Agg backend) and save to `out`. For `success`, each label
-    names its mean final test success, and reference methods are dashed horizontal lines."""
+    """Draw one panel per category (Agg backend) and save to `out`. For a metric `with_test`
+    (success), each label names its mean final test success, and reference methods are dashed
+    horizontal lines."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -134,12 +143,12 @@ def plot(data: CurveData, out: Path, metric: str = "return") -> Path:
             if c != cat:
                 continue
             name = f"{label} (n={int(s['n'].max())})"
-            if metric == "success" and data.test.get((label, c)):
+            if m.with_test and data.test.get((label, c)):
                 name += f", test {np.mean(data.test[(label, c)]):.2f}"
             line, = ax.plot(s["iteration"], s["norm_mean"], label=name)
             ax.fill_between(s["iteration"], s["norm_mean"] - s["norm_std"], s["norm_mean"] + s["norm_std"],
                             color=line.get_color(), alpha=0.2)
-        if metric == "success":
+        if m.with_test:
             for (label, c), values in sorted(data.references.items()):
                 if c == cat:
                     ax.axhline(float(np.mean(values)), color="0.4", linestyle="--", linewidth=1,
