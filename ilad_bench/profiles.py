@@ -205,10 +205,28 @@ def for_method(prof: dict[str, Any], method: str, fields: Collection[str] = ()) 
     return out
 
 
+#: Settings that change how a job runs but not its result: left out of the config hash
+#: (`harness.job`) and of result labels (`profile_label`).
+NOT_HASHED: dict[str, tuple[str, ...]] = {
+    "harness": ("progress_every_s", "torch_threads", "keep_checkpoints", "cores_per_job"),
+    "demos": ("workers",),
+    "task": ("rollout",),
+}
+
+
+def changes_results(item: str) -> bool:
+    """Whether override `section.key=value` can change a result (False for `NOT_HASHED` settings)."""
+    parts = setting_path(item)
+    return not (len(parts) == 2 and parts[1] in NOT_HASHED.get(parts[0], ()))
+
+
 def profile_label(name: str, overrides: Sequence[str] = ()) -> str:
-    """How results name their settings: the profile, plus the overrides when there are any
-    (`quick + demos.num=20 method.rl.iterations=25`), so changed settings are never hidden."""
-    return name if not overrides else f"{name} + {' '.join(overrides)}"
+    """How results name their settings: the profile, plus the overrides that can change a result
+    (`quick + demos.num=20 method.rl.iterations=25`), so changed settings are never hidden; an
+    override of how a job runs (`harness.cores_per_job=1`, `NOT_HASHED`) is left out, so a row
+    run with it is the same row as one run without."""
+    shown = [o for o in overrides if changes_results(o)]
+    return name if not shown else f"{name} + {' '.join(shown)}"
 
 
 def parse_value(text: str) -> Any:

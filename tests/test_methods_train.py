@@ -95,6 +95,10 @@ def test_method_trains_in_smoke_profile_and_checkpoint_acts(name: str, task: Any
     uses_demos = name in ("dapg_pc", "ilad")
     assert jl == ([k for k in range(cfg.iterations) if k % cfg.joint_learning_interval == 0] if name in ("rl_pc", "ilad") else [])
     assert all(("demo_weight_mean" in row) == uses_demos for _, row in rows)
+    # only ILAD learns a demo advantage A_phi; its statistics are logged every iteration
+    assert all(("demo_advantage_std" in row) == (name == "ilad") for _, row in rows)
+    if name == "ilad":
+        assert all(row["demo_advantage_std"] >= 0.0 and 0.0 <= row["demo_advantage_negative"] <= 1.0 for _, row in rows)
     it, state = ctx.checkpoints.latest()
     assert it == cfg.iterations == state["iteration"]
     agent = spec.load_agent(cfg, state, ctx)

@@ -56,6 +56,20 @@ def test_a_methods_view_of_a_profile_drops_the_other_methods_settings() -> None:
     assert prof["harness"]["eval_trials"] == 7 and "ilad" in prof["method"]
 
 
+def test_result_labels_name_only_overrides_that_can_change_a_result() -> None:
+    from ilad_bench.profiles import NOT_HASHED, changes_results, profile_label
+
+    assert profile_label("cpu") == "cpu"
+    assert profile_label("cpu", ["method.ilad.lambda0_prime=0", "harness.cores_per_job=1"]) == "cpu + method.ilad.lambda0_prime=0"
+    assert profile_label("cpu", ["harness.cores_per_job=1", "demos.workers=2", "task.rollout=gym"]) == "cpu"
+    assert profile_label("quick", ["harness.eval_trials=7", "demos.num=5"]) == "quick + harness.eval_trials=7 demos.num=5"
+    # every setting left out of the config hash is left out of the label, and only those
+    for section, keys in NOT_HASHED.items():
+        for key in keys:
+            assert not changes_results(f"{section}.{key}=1")
+    assert changes_results("harness.eval_seed=1") and changes_results("method.rl.cores_per_job=1")
+
+
 def test_unknown_keys_list_the_valid_ones() -> None:
     with pytest.raises(IladBenchError, match="valid keys of \\[harness\\]:.*eval_trials"):
         load_profile("smoke", ["harness.eval_trails=7"])

@@ -35,7 +35,7 @@ from ilad_bench.harness import provenance
 from ilad_bench.harness.common import NEW_DEFAULTS, RESULT_FILE, fmt_s, settings_view, slug
 from ilad_bench.harness.evaluate import evaluate_split
 from ilad_bench.io import atomic_write_json, atomic_write_text, file_lock, hash_json, read_json
-from ilad_bench.profiles import method_config
+from ilad_bench.profiles import NOT_HASHED, method_config
 
 #: Table names of the built-in methods (paper Tab. 1); a plugin is shown by its name.
 DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD", "scripted": "Scripted oracle (ceiling)"}
@@ -372,11 +372,6 @@ def _rng_preserved() -> Iterator[None]:
         finally:
             np.random.set_state(np_state)
             random.setstate(py_state)
-
-
-#: Settings that change how a job runs but not its result; left out of the config hash.
-NOT_HASHED = {"harness": ("progress_every_s", "torch_threads", "keep_checkpoints", "cores_per_job"), "demos": ("workers",),
-              "task": ("rollout",)}
 
 
 def hand_interface() -> dict[str, Any]:

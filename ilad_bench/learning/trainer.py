@@ -463,6 +463,11 @@ class Trainer:
                     a_phi = (self.critic(d.obs["state"], d.t, d.actions) - self.value(d.obs["state"], d.t)) / adv_std
                 demo_w = spec.demo_weights(DemoTermInputs(k, d_logp_old, d.traj_index, d.num_trajectories, a_phi)).detach()
             metrics["demo_weight_mean"] = float(demo_w.mean())
+            if a_phi is not None:
+                # ILAD's learned demo advantage (in rollout-advantage std units): its spread
+                # against its mean says how much of the third term of Eq. 1 is signal.
+                metrics.update(demo_advantage_mean=float(a_phi.mean()), demo_advantage_std=float(a_phi.std()),
+                               demo_advantage_negative=float((a_phi < 0).float().mean()))
         n_total = adv.numel() + (demo_w.numel() if demo_w is not None else 0)
 
         def surrogate() -> torch.Tensor:
