@@ -45,6 +45,9 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
     prov = read_json(rd / "provenance.json")
     assert prov["plugin"]["method"] == "toy" and prov["versions"]["torch"] == torch.__version__
     assert "revision" in prov["git"] and "dirty" in prov["git"]
+    # the CPU and the vector ISA torch dispatches to: float results can differ between machines
+    assert prov["machine"]["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert isinstance(prov["machine"]["cpu_model"], str)
     metrics = read_metrics(rd / "metrics.csv")
     assert sorted(metrics) == [0, 1, 2, 3]
     assert all("eval_train/success_at_end" in metrics[i] for i in (0, 2, 3))  # every 2, and the last

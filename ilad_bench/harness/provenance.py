@@ -57,13 +57,32 @@ def plugin_distribution(ref: str, spec: MethodSpec) -> dict[str, Any]:
     return {"name": None, "version": None, "module": module}
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux /proc/cpuinfo; else what `platform` says, possibly "")."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                key, sep, value = line.partition(":")
+                if sep and key.strip() == "model name":
+                    return value.strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
 def machine() -> dict[str, Any]:
-    """Host, platform, python and CPU count."""
+    """Host, platform, python, CPU count and model, and the vector instruction set torch
+    dispatches to: two machines of one platform can still give different floating-point results
+    (measured: the same bottle demo settings gave other dataset bytes on another VM)."""
+    import torch
+
     return {
         "host": socket.gethostname(),
         "platform": platform.platform(),
         "python": sys.version.split()[0],
         "cpus": os.cpu_count(),
+        "cpu_model": cpu_model(),
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
     }
 
 
