@@ -72,3 +72,20 @@ def test_load_curves_reads_curves_test_success_and_reference_lines(tmp_path: Pat
     assert out.read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(IladBenchError, match="unknown curve metric 'speed': choose one of return, success"):
         curves.load_curves(tmp_path, "speed")
+
+
+def test_demo_term_diagnostics_are_curves_of_their_columns(tmp_path: Path) -> None:
+    import typing
+
+    from ilad_bench.commands.plot import PlotConfig
+
+    # the command offers exactly the metrics curves knows
+    assert set(typing.get_args(typing.get_type_hints(PlotConfig)["metric"])) == set(curves.CURVE_METRICS)
+    _run(tmp_path, "ilad", "ILAD", 0.2, "iteration,train/demo_weight_mean,train/demo_advantage_negative\n0,0.05,0.96\n1,0.04,0.4\n")
+    _run(tmp_path, "rl", "RL", 0.0, "iteration,train/return\n0,1.0\n")
+    neg = curves.load_curves(tmp_path, "demo-advantage-negative")
+    assert neg.curves[("ILAD", "bottle")][0].to_dict() == {0: 0.96, 1: 0.4}
+    assert ("RL", "bottle") not in neg.curves and any("no demo-advantage-negative column" in s for s in neg.skipped)
+    s = curves.summarize(neg.curves, curves.curve_metric("demo-advantage-negative").normalize)
+    np.testing.assert_allclose(s[("ILAD", "bottle")]["norm_mean"], [0.96, 0.4])  # drawn as it is
+    assert curves.load_curves(tmp_path, "demo-weight").curves[("ILAD", "bottle")][0].to_dict() == {0: 0.05, 1: 0.04}

@@ -26,8 +26,11 @@ class PlotConfig:
     """Image file to write (.png, .pdf or .svg)."""
     runs: Path | None = None
     """Folder searched for run folders (default: $ILAD_BENCH_RUNS, i.e. runs/)."""
-    metric: Literal["return", "success"] = "return"
-    """What the curves show: normalized return (the paper's Fig. 5) or success_at_end."""
+    metric: Literal["return", "success", "demo-weight", "demo-advantage-negative"] = "return"
+    """What the curves show: normalized return (the paper's Fig. 5), success_at_end, or a
+    diagnostic of the demo terms: the mean weight of the demo pairs (DAPG+PC, ILAD) or the share
+    of demo pairs whose learned advantage A_phi is negative (ILAD; 0.5 means A_phi ranks the
+    demos no better than chance)."""
 
 
 def main(argv: list[str]) -> int:
