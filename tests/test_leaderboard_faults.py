@@ -14,14 +14,16 @@ from ilad_bench.harness import leaderboard, results
 from ilad_bench.io import atomic_write_json, read_json
 
 
-def _write_run(root: Path, method: str, label: str, cat: str, seed: int, s_end: float) -> Path:
-    """A finished run folder as the harness writes it (config, provenance, eval_test.json)."""
+def _write_run(root: Path, method: str, label: str, cat: str, seed: int, s_end: float, demos: str | None = None) -> Path:
+    """A finished run folder as the harness writes it (config, provenance, eval_test.json);
+    `demos`: the SHA-256 of the demo dataset it learned from."""
     rd = root / method / cat / f"seed{seed}"
     atomic_write_json(rd / "config.json", {"method": method, "label": label, "category": cat, "seed": seed,
                                            "profile": {"profile": "quick", "demos": {"num": 20}, "method": {}, "overrides": []}})
     atomic_write_json(rd / "provenance.json", {
         "git": {"revision": "0" * 40, "dirty": False}, "versions": {"torch": "x"}, "plugin": {"method": method},
-        "machine": {"host": "testhost", "cpus": 2}, "assets": None, "demos": None})
+        "machine": {"host": "testhost", "cpus": 2}, "assets": None,
+        "demos": None if demos is None else {"path": "demos/x.h5", "sha256": demos}})
     atomic_write_json(rd / "eval_test.json", {
         "method": method, "variant": "", "label": label, "category": cat, "seed": seed, "profile": "quick",
         "success_at_end": s_end, "success_once": s_end, "trials": 100, "iteration": 10, "train_wall_s": 60.0,
@@ -162,3 +164,42 @@ def test_good_add_writes_targets_and_readme(board: Path, new_runs: Path) -> None
     assert [e["seed"] for e in read_json(target)["runs"]] == [0, 1]
     assert "| RL | 0.15 ± 0.05 (n=2) |" in (board / "README.md").read_text()
     assert not [p for p in board.rglob("*.tmp*")]  # no temporary files left behind
+
+
+def test_runs_on_other_demos_are_refused_then_filed_apart_or_replaced(board: Path, tmp_path: Path) -> None:
+    first, other = tmp_path / "a", tmp_path / "b"
+    _write_run(first, "ilad", "ILAD", "bottle", 0, 0.24, demos="b6" * 32)
+    leaderboard.add([first], root=board)
+    _write_run(other, "ilad", "ILAD", "bottle", 1, 0.5, demos="0b" * 32)  # another seed, other demo bytes
+    target = leaderboard.file_for("ilad", "", "quick", board)
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.add([other], root=board)
+    msg = _one_line(err)
+    assert "trained on other demos" in msg and "b6b6b6b6b6b6 vs 0b0b0b0b0b0b" in msg and "--profile" in msg
+    assert _snapshot(board) == before
+    # filed under another profile name: a row of its own, the old row untouched
+    written, _ = leaderboard.add([other], root=board, profile="quick (demos 0b0b0b0b)")
+    apart = leaderboard.file_for("ilad", "", "quick (demos 0b0b0b0b)", board)
+    assert written == [apart] and read_json(apart)["profile"] == "quick (demos 0b0b0b0b)"
+    assert target.read_bytes() == before[str(target.relative_to(board))]
+    assert "## Profile `quick (demos 0b0b0b0b)`" in (board / "README.md").read_text()
+    # --replace drops the runs on the old demos
+    leaderboard.add([other], root=board, replace=True)
+    assert [(e["seed"], e["provenance"]["demos"]["sha256"][:2]) for e in read_json(target)["runs"]] == [(1, "0b")]
+    # the same demos are no conflict; another category's demos are not compared
+    _write_run(tmp_path / "c", "ilad", "ILAD", "bottle", 2, 0.3, demos="0b" * 32)
+    _write_run(tmp_path / "c", "ilad", "ILAD", "can", 0, 0.1, demos="cc" * 32)
+    leaderboard.add([tmp_path / "c"], root=board)
+    assert [(e["category"], e["seed"]) for e in read_json(target)["runs"]] == [("bottle", 1), ("bottle", 2), ("can", 0)]
+
+
+def test_new_runs_of_one_category_on_two_demo_datasets_are_refused(board: Path, tmp_path: Path) -> None:
+    _write_run(tmp_path / "m" / "x", "ilad", "ILAD", "bottle", 0, 0.2, demos="aa" * 32)
+    _write_run(tmp_path / "m" / "y", "ilad", "ILAD", "bottle", 1, 0.3, demos="bb" * 32)
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError, match="bottle runs for .* were trained on different demos"):
+        leaderboard.add([tmp_path / "m"], root=board)
+    assert _snapshot(board) == before
+    with pytest.raises(IladBenchError, match="profile name .* is empty"):
+        leaderboard.add([tmp_path / "m" / "x"], root=board, profile=" ")

@@ -21,8 +21,11 @@ class AddConfig:
     run_dirs: tyro.conf.Positional[tuple[Path, ...]]
     """Run folders, or folders holding run folders (e.g. runs/quick)."""
     replace: bool = False
-    """Drop runs of a results file that were made with other settings (a changed profile) instead
-    of refusing to mix them into one row."""
+    """Drop runs of a results file that were made with other settings (a changed profile) or,
+    in the same category, on other demo bytes, instead of refusing to mix them into one row."""
+    profile: str | None = None
+    """File the runs under this profile name instead of their own, e.g. "cpu (demos 0bffb083)"
+    for runs whose demos differ from those of the runs already in the profile's rows."""
 
 
 @dataclasses.dataclass
@@ -41,7 +44,7 @@ def add_main(argv: list[str]) -> int:
     from ilad_bench.harness import leaderboard
 
     cfg = tyro.cli(AddConfig, args=argv, prog="ilad-bench leaderboard add")
-    written, warnings = leaderboard.add(list(cfg.run_dirs), replace=cfg.replace)
+    written, warnings = leaderboard.add(list(cfg.run_dirs), replace=cfg.replace, profile=cfg.profile)
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     for p in written:

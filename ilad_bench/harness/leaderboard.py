@@ -141,16 +141,36 @@ def _no_runs(run_roots: list[Path], skipped: list[str], shown: int = 5) -> str:
     return _one_line(f"no finished runs below {where}: " + "; ".join(skipped[:shown]) + more)
 
 
-def add(run_roots: list[Path], root: Path | None = None, replace: bool = False) -> tuple[list[Path], list[str]]:
+def demos_sha(entry: dict[str, Any]) -> str | None:
+    """SHA-256 of the demo dataset a leaderboard entry's run learned from (None: no demos)."""
+    demos = (entry.get("provenance") or {}).get("demos") or {}
+    return demos.get("sha256")
+
+
+def _other_demos(old: list[dict[str, Any]], new: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The entries of `old` whose category has new entries made with other demo bytes: the same
+    settings can give other demos on another kind of machine (docs/demos.md), and one row must
+    not average policies trained on different demonstrations."""
+    incoming = {(e["category"], demos_sha(e)) for e in new}
+    cats = {c for c, _ in incoming}
+    return [e for e in old if e["category"] in cats and (e["category"], demos_sha(e)) not in incoming]
+
+
+def add(run_roots: list[Path], root: Path | None = None, replace: bool = False,
+        profile: str | None = None) -> tuple[list[Path], list[str]]:
     """Add every finished run below `run_roots` to its results file (a run of the same category
     and seed replaces the old one); regenerate the README. Returns (files written, warnings).
 
     All or nothing: every results file under `root` and every new entry is read and validated,
     and the README rendered, before anything is written; any problem is one IladBenchError line
-    naming the file, with every file left as it was. A row must not mix settings: when the file
-    already holds runs made with other settings (a changed profile, say; `settings_hash`), this
-    is an IladBenchError, unless `replace`, which drops those older runs."""
+    naming the file, with every file left as it was. A row must not mix settings, nor demo
+    datasets within a category: when the file already holds runs made with other settings (a
+    changed profile, say; `settings_hash`) or with other demo bytes (`demos_sha`), this is an
+    IladBenchError, unless `replace`, which drops those older runs. `profile` files the runs
+    under that profile name instead of their own (e.g. to keep runs on other demos apart)."""
     root = root or paths.leaderboard_dir()
+    if profile is not None and not profile.strip():
+        raise IladBenchError("the profile name to file the runs under is empty; give a name such as 'cpu (demos 0bffb083)'")
     files = dict(load_all(root))  # refuse before writing when any results file is broken
     grouped: dict[tuple[str, str, str, str], list[results_mod.Result]] = {}
     warnings: list[str] = []
@@ -160,7 +180,7 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False) 
         found, skipped = results_mod.collect(rr)
         warnings += skipped
         for r in found:
-            grouped.setdefault((r.method, r.variant, r.label, r.profile), []).append(r)
+            grouped.setdefault((r.method, r.variant, r.label, profile or r.profile), []).append(r)
     if not grouped:
         raise IladBenchError(_no_runs(list(run_roots), warnings))
     updated: dict[Path, dict[str, Any]] = {}
@@ -189,6 +209,20 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False) 
                 f"{_show(path)} holds {len(stale)} run(s) made with other settings than these (settings hash "
                 f"{next(iter(incoming))[:12]}, e.g. a changed profile); one row must not mix them. Rename the "
                 "old file to keep it under another name, or pass --replace to drop those runs")
+        mixed = sorted({e["category"] for e in new if len({demos_sha(n) for n in new if n["category"] == e["category"]}) > 1})
+        if mixed:
+            raise IladBenchError(f"the {mixed[0]} runs for {path.name} were trained on different demos (demos sha256 in their "
+                                 "provenance.json); add them separately, one of them with --profile NAME")
+        other = [e for e in _other_demos(data["runs"], new) if e not in stale]
+        if other and not replace:
+            e = other[0]
+            mine = next(demos_sha(n) for n in new if n["category"] == e["category"])
+            raise IladBenchError(
+                f"{_show(path)} holds {len(other)} {e['category']} run(s) trained on other demos than these "
+                f"(demos sha256 {(demos_sha(e) or 'none')[:12]} vs {(mine or 'none')[:12]}; the same settings give "
+                "other demo bytes on another kind of machine, docs/demos.md); one row must not mix them. File these "
+                "under another name with --profile NAME, or pass --replace to drop those runs")
+        stale += other
         runs = {(e["category"], e["seed"]): e for e in data["runs"] if e not in stale}
         for e in new:
             runs[(e["category"], e["seed"])] = e
