@@ -159,6 +159,9 @@ def test_leaderboard_add_validate_and_readme(runs: Path, tmp_path: Path) -> None
     readme = (board / "README.md").read_text()
     assert "## Profile `paper`" in readme and "| DAPG+PC | 0.40 ± 0.16 (n=3) |" in readme and "testhost" in readme
     assert "| ILAD (T=50, RRT demos) | 0.10" not in readme  # the main table selects by the stored settings
+    # Tab. 2's rows are not in the main table; the README shows them in the profile's ablation block
+    main, ablation = readme.split("Ablations of ILAD")
+    assert "| ILAD (w/o JL) | 0.50" not in main and "| ILAD (w/o JL) | 0.50" in ablation.split("| Method | Runs")[0]
     # adding again replaces runs of the same category and seed
     leaderboard.add([runs], root=board)
     assert len(read_json(leaderboard.file_for("dapg_pc", "", "paper", board))["runs"]) == 3

@@ -302,6 +302,11 @@ def render_readme(files: list[tuple[Path, dict[str, Any]]]) -> str:
                 if block.startswith("|"):  # the cells and probability-of-improvement tables
                     lines += [block, ""]
             lines.pop()
+        if any(tables.setting_of(r).method_ablation for r in rs):
+            # Tab. 2's rows (w/o JL, lambda0' = 0) are not in the main table: show them beside DAPG+PC and ILAD
+            ablation = tables.build(rs, table="ablation", reps=1000)
+            lines += ["", "Ablations of ILAD (the paper's Tab. 2 rows), same profile:", ""]
+            lines += [ln for ln in tables.render(ablation, "markdown").splitlines()[2:] if ln.startswith("|")]
         lines += ["", "| Method | Runs | Trials per run | Train wall time (sum) | Machines | Revision |", "|---|---|---|---|---|---|"]
         for p, d in files:
             if d["profile"] != prof:
