@@ -203,3 +203,35 @@ def test_new_runs_of_one_category_on_two_demo_datasets_are_refused(board: Path, 
     assert _snapshot(board) == before
     with pytest.raises(IladBenchError, match="profile name .* is empty"):
         leaderboard.add([tmp_path / "m" / "x"], root=board, profile=" ")
+
+
+def _with_harness(rd: Path, cores: int, overrides: list[str]) -> Path:
+    cfg = read_json(rd / "config.json")
+    atomic_write_json(rd / "config.json", {**cfg, "profile": {**cfg["profile"], "harness": {"cores_per_job": cores, "eval_trials": 100},
+                                                              "overrides": overrides}})
+    return rd
+
+
+def test_how_a_job_ran_does_not_split_a_row_and_legacy_hashes_still_match(board: Path, tmp_path: Path) -> None:
+    target = leaderboard.file_for("ilad", "", "quick", board)
+    plain = _with_harness(_write_run(tmp_path / "plain", "ilad", "ILAD", "bottle", 0, 0.1), 0, [])
+    cores = _with_harness(_write_run(tmp_path / "cores", "ilad", "ILAD", "bottle", 1, 0.2), 1, ["harness.cores_per_job=1"])
+    trials = _with_harness(_write_run(tmp_path / "trials", "ilad", "ILAD", "bottle", 2, 0.2), 0, ["harness.eval_trials=100"])
+    assert leaderboard.settings_hash(cores) == leaderboard.settings_hash(plain) == leaderboard.settings_hash(trials)
+    assert leaderboard.settings_hash(cores, legacy=True) != leaderboard.settings_hash(plain, legacy=True)
+    leaderboard.add([tmp_path / "plain"], root=board)
+    leaderboard.add([tmp_path / "cores"], root=board)  # one row: the cores a job used change no number
+    assert [e["seed"] for e in read_json(target)["runs"]] == [0, 1]
+    # an entry stored with the earlier rule's hash still matches a run made with the same settings
+    data = read_json(target)
+    data["runs"] = [{**e, "settings_hash": leaderboard.settings_hash(plain, legacy=True)} for e in data["runs"][:1]]
+    atomic_write_json(target, data)
+    _with_harness(_write_run(tmp_path / "again", "ilad", "ILAD", "bottle", 3, 0.3), 0, [])
+    leaderboard.add([tmp_path / "again"], root=board)
+    assert [e["seed"] for e in read_json(target)["runs"]] == [0, 3]
+    # a setting that can change a result still splits the row
+    other = _with_harness(_write_run(tmp_path / "other", "ilad", "ILAD", "bottle", 4, 0.3), 0, ["harness.eval_trials=7"])
+    cfg = read_json(other / "config.json")
+    atomic_write_json(other / "config.json", {**cfg, "profile": {**cfg["profile"], "harness": {"cores_per_job": 0, "eval_trials": 7}}})
+    with pytest.raises(IladBenchError, match="other settings"):
+        leaderboard.add([tmp_path / "other"], root=board)

@@ -9,7 +9,7 @@ import re
 from typing import Any
 
 from ilad_bench.io import without_new_defaults
-from ilad_bench.profiles import for_method
+from ilad_bench.profiles import NOT_HASHED, for_method
 
 #: The final result of a job, written last and atomically: its presence means done.
 RESULT_FILE = "eval_test.json"
@@ -31,6 +31,17 @@ def settings_view(config: dict[str, Any]) -> dict[str, Any]:
     left out at their default value."""
     prof = without_new_defaults(for_method(config["profile"], config["method"]), NEW_DEFAULTS)
     return {**{k: v for k, v in config.items() if k != "config_hash"}, "profile": prof}
+
+
+def result_relevant(config: dict[str, Any]) -> dict[str, Any]:
+    """What of a run's config can change its result (`settings_view` without the overrides'
+    wording and without `profiles.NOT_HASHED`, how a job runs): what the config hash covers."""
+    view = settings_view(config)
+    prof = {k: v for k, v in view["profile"].items() if k != "overrides"}
+    for section, keys in NOT_HASHED.items():
+        for k in keys:
+            prof.get(section, {}).pop(k, None)
+    return {**view, "profile": prof}
 
 
 def fmt_s(s: float) -> str:

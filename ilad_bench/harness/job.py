@@ -32,10 +32,10 @@ from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger, append_lo
 from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_DELTA, PAPER_NUM_DEMOS
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.harness import provenance
-from ilad_bench.harness.common import NEW_DEFAULTS, RESULT_FILE, fmt_s, settings_view, slug
+from ilad_bench.harness.common import NEW_DEFAULTS, RESULT_FILE, fmt_s, result_relevant, slug
 from ilad_bench.harness.evaluate import evaluate_split
 from ilad_bench.io import atomic_write_json, atomic_write_text, file_lock, hash_json, read_json
-from ilad_bench.profiles import NOT_HASHED, method_config
+from ilad_bench.profiles import method_config
 
 #: Table names of the built-in methods (paper Tab. 1); a plugin is shown by its name.
 DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD", "scripted": "Scripted oracle (ceiling)"}
@@ -383,19 +383,10 @@ def hand_interface() -> dict[str, Any]:
     return fa.interface_key(fa.CONTROL_MODE)
 
 
-def _result_relevant(config: dict[str, Any]) -> dict[str, Any]:
-    view = settings_view(config)
-    prof = {k: v for k, v in view["profile"].items() if k != "overrides"}
-    for section, keys in NOT_HASHED.items():
-        for k in keys:
-            prof.get(section, {}).pop(k, None)
-    return {**view, "profile": prof}
-
-
 def _rehash(config: dict[str, Any]) -> str | None:
     """The config hash of a stored config.json under today's rules (None if it is malformed)."""
     try:
-        return hash_json(_result_relevant(config))
+        return hash_json(result_relevant(config))
     except (KeyError, TypeError, AttributeError):
         return None
 
@@ -536,7 +527,7 @@ def _check_folder(run_dir: Path, config: dict[str, Any]) -> tuple[str, dict[str,
     folder that holds another configuration's run, or a result its config.json disowns; an
     unreadable or deleted config.json is rebuilt only when the result proves it
     (`_unreadable_config`)."""
-    config_hash = hash_json(_result_relevant(config))
+    config_hash = hash_json(result_relevant(config))
     cfg_file = run_dir / "config.json"
     known_hashes = {config_hash}
     if cfg_file.exists():

@@ -14,7 +14,7 @@ from ilad_bench import paths
 from ilad_bench.errors import IladBenchError
 from ilad_bench.harness import results as results_mod
 from ilad_bench.harness import tables
-from ilad_bench.harness.common import settings_view, slug
+from ilad_bench.harness.common import result_relevant, settings_view, slug
 from ilad_bench.io import atomic_write_json, atomic_write_text, hash_json, read_json
 
 SCHEMA_VERSION = 1
@@ -81,16 +81,18 @@ def file_for(method: str, variant: str, profile: str, root: Path | None = None) 
     return (root or paths.leaderboard_dir()) / "results" / f"{name}.{prof}.json"
 
 
-def settings_hash(run_dir: Path) -> str:
-    """Hash of a run's resolved configuration without its seed and category: equal for every
-    run of one table row made with the same settings (profile, overrides, method config)."""
+def settings_hash(run_dir: Path, legacy: bool = False) -> str:
+    """Hash of what of a run's resolved configuration can change its result (`result_relevant`,
+    what the config hash covers) without its seed and category: equal for every run of one table
+    row. `legacy`: the rule of entries added before session 9, which also hashed the overrides'
+    wording and how a job runs (`harness.cores_per_job`, ...); `add` accepts a match by either."""
     try:
         config = read_json(Path(run_dir) / "config.json")
     except (OSError, ValueError) as e:
         raise IladBenchError(_one_line(f"{_show(Path(run_dir) / 'config.json')} unreadable: {e}")) from e
 
     try:
-        view = settings_view(config)
+        view = settings_view(config) if legacy else result_relevant(config)
     except (KeyError, TypeError, AttributeError) as e:
         raise IladBenchError(f"{_show(Path(run_dir) / 'config.json')} lacks {e} (not a run folder of this suite?)") from e
     return hash_json({k: v for k, v in view.items() if k not in ("seed", "category")})
@@ -203,7 +205,8 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False,
         incoming = {e["settings_hash"] for e in new}
         if len(incoming) > 1:
             raise IladBenchError(f"the runs for {path.name} were made with {len(incoming)} different settings; add them from separate --out folders")
-        stale = [e for e in data["runs"] if e.get("settings_hash") not in incoming]
+        same = incoming | {settings_hash(r.run_dir, legacy=True) for r in rs}  # entries hashed by the earlier rule
+        stale = [e for e in data["runs"] if e.get("settings_hash") not in same]
         if stale and not replace:
             raise IladBenchError(
                 f"{_show(path)} holds {len(stale)} run(s) made with other settings than these (settings hash "
@@ -306,7 +309,8 @@ def render_readme(files: list[tuple[Path, dict[str, Any]]]) -> str:
             # Tab. 2's rows (w/o JL, lambda0' = 0) are not in the main table: show them beside DAPG+PC and ILAD
             ablation = tables.build(rs, table="ablation", reps=1000)
             lines += ["", "Ablations of ILAD (the paper's Tab. 2 rows), same profile:", ""]
-            lines += [ln for ln in tables.render(ablation, "markdown").splitlines()[2:] if ln.startswith("|")]
+            blocks = "\n".join(tables.render(ablation, "markdown").splitlines()[2:]).split("\n\n")
+            lines += "\n\n".join(b.strip("\n") for b in blocks if b.startswith("|")).splitlines()
         lines += ["", "| Method | Runs | Trials per run | Train wall time (sum) | Machines | Revision |", "|---|---|---|---|---|---|"]
         for p, d in files:
             if d["profile"] != prof:
