@@ -149,15 +149,6 @@ def demos_sha(entry: dict[str, Any]) -> str | None:
     return demos.get("sha256")
 
 
-def _other_demos(old: list[dict[str, Any]], new: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The entries of `old` whose category has new entries made with other demo bytes: the same
-    settings can give other demos on another kind of machine (docs/demos.md), and one row must
-    not average policies trained on different demonstrations."""
-    incoming = {(e["category"], demos_sha(e)) for e in new}
-    cats = {c for c, _ in incoming}
-    return [e for e in old if e["category"] in cats and (e["category"], demos_sha(e)) not in incoming]
-
-
 def add(run_roots: list[Path], root: Path | None = None, replace: bool = False,
         profile: str | None = None) -> tuple[list[Path], list[str]]:
     """Add every finished run below `run_roots` to its results file (a run of the same category
@@ -212,14 +203,20 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False,
                 f"{_show(path)} holds {len(stale)} run(s) made with other settings than these (settings hash "
                 f"{next(iter(incoming))[:12]}, e.g. a changed profile); one row must not mix them. Rename the "
                 "old file to keep it under another name, or pass --replace to drop those runs")
-        mixed = sorted({e["category"] for e in new if len({demos_sha(n) for n in new if n["category"] == e["category"]}) > 1})
+        # one row must not average policies trained on different demonstrations: the same settings
+        # can give other demo bytes on another kind of machine (docs/demos.md)
+        new_demos: dict[str, set[str | None]] = {}
+        for e in new:
+            new_demos.setdefault(e["category"], set()).add(demos_sha(e))
+        mixed = sorted(c for c, shas in new_demos.items() if len(shas) > 1)
         if mixed:
             raise IladBenchError(f"the {mixed[0]} runs for {path.name} were trained on different demos (demos sha256 in their "
                                  "provenance.json); add them separately, one of them with --profile NAME")
-        other = [e for e in _other_demos(data["runs"], new) if e not in stale]
+        other = [e for e in data["runs"] if e not in stale and e["category"] in new_demos
+                 and demos_sha(e) not in new_demos[e["category"]]]
         if other and not replace:
             e = other[0]
-            mine = next(demos_sha(n) for n in new if n["category"] == e["category"])
+            (mine,) = new_demos[e["category"]]
             raise IladBenchError(
                 f"{_show(path)} holds {len(other)} {e['category']} run(s) trained on other demos than these "
                 f"(demos sha256 {(demos_sha(e) or 'none')[:12]} vs {(mine or 'none')[:12]}; the same settings give "
@@ -277,6 +274,13 @@ def write_readme(root: Path | None = None) -> Path:
     return path
 
 
+def _markdown_tables(t: tables.Table) -> list[str]:
+    """The tables of `t` rendered as markdown (its cells and probability-of-improvement tables),
+    without the title, notes and aggregate lines, separated by blank lines."""
+    blocks = "\n".join(tables.render(t, "markdown").splitlines()[2:]).split("\n\n")
+    return "\n\n".join(b for b in (x.strip("\n") for x in blocks) if b.startswith("|")).splitlines()
+
+
 def render_readme(files: list[tuple[Path, dict[str, Any]]]) -> str:
     """The text of leaderboard/README.md for validated results files (`load_all`)."""
     lines = ["# Leaderboard", "",
@@ -300,17 +304,12 @@ def render_readme(files: list[tuple[Path, dict[str, Any]]]) -> str:
             lifted = tables.build(rs, table="main", metric="lifted_at_end", reps=1000)
             lines += ["", "Graded figure (not the paper's): **lifted_at_end**, the share of test trials ending with the",
                       "object held at least 1.5 cm above its resting height (missing for results that predate it).", ""]
-            blocks = "\n".join(tables.render(lifted, "markdown").splitlines()[2:]).split("\n\n")
-            for block in (b.strip("\n") for b in blocks):
-                if block.startswith("|"):  # the cells and probability-of-improvement tables
-                    lines += [block, ""]
-            lines.pop()
+            lines += _markdown_tables(lifted)
         if any(tables.setting_of(r).method_ablation for r in rs):
             # Tab. 2's rows (w/o JL, lambda0' = 0) are not in the main table: show them beside DAPG+PC and ILAD
             ablation = tables.build(rs, table="ablation", reps=1000)
             lines += ["", "Ablations of ILAD (the paper's Tab. 2 rows), same profile:", ""]
-            blocks = "\n".join(tables.render(ablation, "markdown").splitlines()[2:]).split("\n\n")
-            lines += "\n\n".join(b.strip("\n") for b in blocks if b.startswith("|")).splitlines()
+            lines += _markdown_tables(ablation)
         lines += ["", "| Method | Runs | Trials per run | Train wall time (sum) | Machines | Revision |", "|---|---|---|---|---|---|"]
         for p, d in files:
             if d["profile"] != prof:
