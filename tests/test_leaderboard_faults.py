@@ -235,3 +235,29 @@ def test_how_a_job_ran_does_not_split_a_row_and_legacy_hashes_still_match(board:
     atomic_write_json(other / "config.json", {**cfg, "profile": {**cfg["profile"], "harness": {"cores_per_job": 0, "eval_trials": 7}}})
     with pytest.raises(IladBenchError, match="other settings"):
         leaderboard.add([tmp_path / "other"], root=board)
+
+
+def test_note_sets_and_clears_a_profiles_note_and_refuses_unknown_names(board: Path) -> None:
+    rl, dapg = leaderboard.file_for("rl", "", "quick", board), leaderboard.file_for("dapg_pc", "", "quick", board)
+    written = leaderboard.set_note("quick", "Sweep at  abc123,\n one seed.", root=board)
+    assert sorted(written) == sorted([rl, dapg])
+    assert read_json(rl)["notes"] == read_json(dapg)["notes"] == "Sweep at abc123, one seed."
+    readme = (board / "README.md").read_text()
+    assert readme.count("Note: Sweep at abc123, one seed.") == 1  # one note per profile, not per file
+    # one method's note only: the README shows both notes; an unchanged file is not rewritten
+    assert leaderboard.set_note("quick", "RL paused 30 min.", methods=["rl"], root=board) == [rl]
+    assert leaderboard.set_note("quick", "RL paused 30 min.", methods=["rl"], root=board) == []
+    readme = (board / "README.md").read_text()
+    assert "Note: RL paused 30 min." in readme and "Note: Sweep at abc123, one seed." in readme
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.set_note("qiuck", "x", root=board)
+    assert "no results file has profile 'qiuck'" in _one_line(err) and "'quick'" in str(err.value)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.set_note("quick", "x", methods=["ilad"], root=board)
+    assert "no results of method(s) ilad" in _one_line(err) and "dapg_pc, rl" in str(err.value)
+    assert _snapshot(board) == before
+    # an empty text clears the note
+    leaderboard.set_note("quick", "", root=board)
+    assert "notes" not in read_json(rl) and "notes" not in read_json(dapg)
+    assert "Note:" not in (board / "README.md").read_text()

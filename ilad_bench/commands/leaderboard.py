@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 from pathlib import Path
+from typing import Annotated
 
 import tyro
 
@@ -26,6 +27,20 @@ class AddConfig:
     profile: str | None = None
     """File the runs under this profile name instead of their own, e.g. "cpu (demos 0bffb083)"
     for runs whose demos differ from those of the runs already in the profile's rows."""
+
+
+@dataclasses.dataclass
+class NoteConfig:
+    """Set the note shown under a profile's tables in leaderboard/README.md (how the runs were
+    made, what they show), on every results file of the profile or only on --methods; an empty
+    text clears it. Then regenerate the README."""
+
+    profile: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="PROFILE")]
+    """The profile, as its section title shows it, e.g. "cpu (demos 0bffb083)"."""
+    text: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="TEXT")]
+    """The note, one paragraph ("" clears it)."""
+    methods: tuple[str, ...] = ()
+    """Only the results files of these methods (default: every method of the profile)."""
 
 
 @dataclasses.dataclass
@@ -53,6 +68,18 @@ def add_main(argv: list[str]) -> int:
     return 0
 
 
+def note_main(argv: list[str]) -> int:
+    """`leaderboard note PROFILE TEXT`."""
+    from ilad_bench import paths
+    from ilad_bench.harness import leaderboard
+
+    cfg = tyro.cli(NoteConfig, args=argv, prog="ilad-bench leaderboard note")
+    for p in leaderboard.set_note(cfg.profile, cfg.text, list(cfg.methods) or None):
+        print(f"updated {p}")
+    print(f"wrote {paths.leaderboard_dir() / 'README.md'}")
+    return 0
+
+
 def readme_main(argv: list[str]) -> int:
     """`leaderboard readme`."""
     from ilad_bench.harness import leaderboard
@@ -74,6 +101,7 @@ def check_main(argv: list[str]) -> int:
 
 COMMANDS = {
     "add": ("ilad_bench.commands.leaderboard:add_main", "Add finished runs (RUN_DIR...) and regenerate the README."),
+    "note": ("ilad_bench.commands.leaderboard:note_main", "Set the note under a profile's tables (PROFILE TEXT)."),
     "readme": ("ilad_bench.commands.leaderboard:readme_main", "Regenerate leaderboard/README.md."),
     "check": ("ilad_bench.commands.leaderboard:check_main", "Validate the results files against the schema."),
 }
