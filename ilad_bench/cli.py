@@ -109,6 +109,9 @@ def run_subcommand(prog: str, subcommands: dict[str, tuple[type, Callable[[Any],
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `ilad-bench` console script."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    from ilad_bench.numerics import pin_cpu_numerics
+
+    pin_cpu_numerics()  # before torch's first CPU op: the same bytes on AVX2 and AVX-512 machines
     try:
         code = dispatch("ilad-bench", COMMANDS, argv, doc=__doc__.splitlines()[0])
     except IladBenchError as e:

@@ -11,7 +11,10 @@ import os
 
 import pytest
 
+from ilad_bench.numerics import pin_cpu_numerics
+
 os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
+pin_cpu_numerics()  # as the `ilad-bench` command does: tests see the numbers users get
 
 
 @pytest.fixture(scope="session", autouse=True)

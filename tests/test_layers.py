@@ -35,6 +35,7 @@ LAYERS: dict[str, int] = {
     "ilad_bench.api": 0,
     "ilad_bench.devices": 0,
     "ilad_bench.checkpoints": 0,
+    "ilad_bench.numerics": 0,
     # 1-4: the data order
     "ilad_bench.assets": 1,
     "ilad_bench.tasks": 2,

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -14,6 +13,7 @@ from pathlib import Path
 import tyro
 
 from ilad_bench.assets.categories import CATEGORIES, check_category
+from ilad_bench.harness import provenance
 
 
 @dataclasses.dataclass
@@ -30,17 +30,6 @@ class BenchAssets:
     """Parallel worker processes."""
     keep: str | None = None
     """Build into this folder (kept) instead of a temporary one."""
-
-
-def cpu_model() -> str:
-    """The CPU model name from /proc/cpuinfo (or platform)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main(argv: list[str]) -> int:
@@ -72,7 +61,7 @@ def main(argv: list[str]) -> int:
             else:
                 os.environ["ILAD_BENCH_CACHE"] = old
     rebuilt = sum(1 for r in redone.values() if r)
-    print(f"machine     {os.cpu_count()} cores ({len(os.sched_getaffinity(0))} usable), {cpu_model()}")
+    print(f"machine     {os.cpu_count()} cores ({len(os.sched_getaffinity(0))} usable), {provenance.cpu_model() or 'unknown'}")
     print(f"load        1/5/15-min load average {load0[0]:.2f}/{load0[1]:.2f}/{load0[2]:.2f} before, {load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} after")
     print(f"objects     {len(todo)} ({', '.join(cats)}; split {cfg.split}), {len(failures)} failed")
     print(f"cold build  {cold:.1f} s with {cfg.workers} workers ({cold / max(len(todo), 1):.2f} s/object)")

@@ -44,6 +44,19 @@ def cache_summary() -> dict[str, object]:
     return {"path": str(root), "exists": root.exists(), "objects": counts, "megabytes": round(total_bytes / 2**20, 1)}
 
 
+def _cpu() -> dict[str, object]:
+    """The CPU's model and vector extensions, and the kernels torch runs (ilad_bench.numerics)."""
+    import os
+
+    import torch
+
+    from ilad_bench import numerics
+    from ilad_bench.harness.provenance import cpu_model
+
+    return {"model": cpu_model(), "simd": numerics.simd_flags(), "torch_capability": torch.backends.cpu.get_cpu_capability(),
+            "pinned": os.environ.get(numerics.PIN_VAR)}
+
+
 def report() -> dict[str, object]:
     """Collect the doctor report as a dict."""
     vk_ok, vk = vulkan_status()
@@ -52,6 +65,7 @@ def report() -> dict[str, object]:
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "versions": {d: _version(d) for d in ("ilad-bench", "torch", "mani-skill", "sapien", "coacd", "trimesh", "gymnasium")},
+        "cpu": _cpu(),
         "vulkan": {"usable": vk_ok, "detail": vk},
         "cuda": {"usable": cuda_ok, "detail": cuda},
         "asset_cache": cache_summary(),
@@ -70,6 +84,10 @@ def main(argv: list[str]) -> int:
     print(f"python      {rep['python']}  ({rep['platform']})")
     for d, v in rep["versions"].items():  # type: ignore[union-attr]
         print(f"{d:<12}{v}")
+    cpu = rep["cpu"]
+    # the `ilad-bench` command pins the kernels (ilad_bench.numerics) unless the user set them
+    pin = f" (ATEN_CPU_CAPABILITY={cpu['pinned']})" if cpu["pinned"] else " (torch's own choice)"  # type: ignore[index]
+    print(f"cpu         {cpu['model'] or 'unknown'}  ({' '.join(cpu['simd']) or 'no flags'}); torch kernels {cpu['torch_capability']}{pin}")  # type: ignore[index]
     vk, cu, cache = rep["vulkan"], rep["cuda"], rep["asset_cache"]
     print(f"vulkan      {'yes' if vk['usable'] else 'NO'}  {vk['detail']}")  # type: ignore[index]
     if not vk["usable"]:  # type: ignore[index]

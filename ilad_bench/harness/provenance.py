@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any, Iterable
 
+from ilad_bench import numerics
 from ilad_bench.api import MethodSpec
 from ilad_bench.io import hash_json, sha256_file
 from ilad_bench.paths import REPO_ROOT
@@ -59,15 +60,7 @@ def plugin_distribution(ref: str, spec: MethodSpec) -> dict[str, Any]:
 
 def cpu_model() -> str:
     """The CPU's model name (Linux /proc/cpuinfo; else what `platform` says, possibly "")."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
-            for line in f:
-                key, sep, value = line.partition(":")
-                if sep and key.strip() == "model name":
-                    return value.strip()
-    except OSError:
-        pass
-    return platform.processor()
+    return numerics.cpuinfo_value("model name") or platform.processor()
 
 
 def machine() -> dict[str, Any]:
@@ -83,6 +76,7 @@ def machine() -> dict[str, Any]:
         "cpus": os.cpu_count(),
         "cpu_model": cpu_model(),
         "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "cpu_simd": numerics.simd_flags(),  # what the machine has; the capability above is what ran (ilad_bench.numerics)
     }
 
 
