@@ -220,12 +220,13 @@ def changes_results(item: str) -> bool:
     return not (len(parts) == 2 and parts[1] in NOT_HASHED.get(parts[0], ()))
 
 
-def profile_label(name: str, overrides: Sequence[str] = ()) -> str:
+def profile_label(name: str, overrides: Sequence[str] = (), in_label: Sequence[str] = ()) -> str:
     """How results name their settings: the profile, plus the overrides that can change a result
     (`quick + demos.num=20 method.rl.iterations=25`), so changed settings are never hidden; an
     override of how a job runs (`harness.cores_per_job=1`, `NOT_HASHED`) is left out, so a row
-    run with it is the same row as one run without."""
-    shown = [o for o in overrides if changes_results(o)]
+    run with it is the same row as one run without, and so are `in_label`, the overrides the
+    row label already shows (`harness.job.overrides_in_label`: "ILAD (T=50, lambda0'=0)")."""
+    shown = [o for o in overrides if changes_results(o) and o not in in_label]
     return name if not shown else f"{name} + {' '.join(shown)}"
 
 

@@ -203,7 +203,9 @@ def test_two_methods_two_seeds_in_a_process_pool_then_table(tmp_path: Path, caps
     toy = next(r for r in rows if r.startswith("toy ["))
     toy_b = next(r for r in rows if r.startswith("toy_b (k0=0.5) ["))
     assert "method.toy.iterations=3" in toy and "toy_b" not in toy
-    assert "method.toy_b.gain0=0.5" in toy_b and "method.toy.iterations" not in toy_b
+    assert "method.toy_b.iterations=3" in toy_b and "method.toy.iterations" not in toy_b
+    # an override the row label shows ("k0=0.5" is gain0=0.5) is not repeated in the profile label
+    assert "gain0" not in toy_b
     cells = rows[toy].strip("| ").split(" | ")
     assert len(cells) == 7 and "(n=2)" in cells[3] and cells[1] == "—" and cells[6] == "—"
 

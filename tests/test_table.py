@@ -263,3 +263,26 @@ def test_every_variant_reaches_its_rows_through_the_real_label_path(tmp_path: Pa
         ours, _, _ = tables.select(found, table)
         theirs, _, _ = tables.select(from_board, table)
         assert sorted(r.label for r in ours) == sorted(r.label for r in theirs), table
+
+
+def test_an_ablation_set_by_override_is_a_row_of_its_profile_not_a_profile_of_its_own() -> None:
+    """`--set method.ilad.lambda0_prime=0` on the cpu profile: the row label says "lambda0'=0", so
+    the result's profile label stays `cpu` and the row sits in that profile's ablation table."""
+    from ilad_bench.harness import job as job_mod
+    from ilad_bench.profiles import load_profile, profile_label
+
+    spec = job_mod.resolve_method("ilad")
+
+    def shown(overrides: list[str]) -> tuple[str, list[str]]:
+        prof = load_profile("cpu", overrides)
+        variant = job_mod.variant_label(spec, job_mod.build_config(spec, prof), prof)
+        return variant, job_mod.overrides_in_label(spec, prof, variant)
+
+    assert shown(["method.ilad.lambda0_prime=0"]) == ("T=50, lambda0'=0, 20 demos", ["method.ilad.lambda0_prime=0"])
+    # a setting the label does not show stays in the profile label; so does a non-zero lambda0'
+    assert shown(["method.ilad.kl_target=0.05", "method.ilad.lambda0_prime=0.5"]) == ("T=50, 20 demos", [])
+    variant, in_label = shown(["demos.num=1000", "method.ilad.joint_learning_interval=20", "method.ilad.kl_target=0.05"])
+    assert variant == "T=20, large" and in_label == ["demos.num=1000", "method.ilad.joint_learning_interval=20"]
+    assert profile_label("cpu", ["demos.num=1000", "method.ilad.joint_learning_interval=20", "method.ilad.kl_target=0.05",
+                                 "harness.cores_per_job=1"], in_label) == "cpu + method.ilad.kl_target=0.05"
+    assert profile_label("cpu", ["method.ilad.lambda0_prime=0"], ["method.ilad.lambda0_prime=0"]) == "cpu"

@@ -106,6 +106,27 @@ def variant_label(spec: MethodSpec, cfg: Any, prof: dict[str, Any]) -> str:
     return ", ".join(parts)
 
 
+def overrides_in_label(spec: MethodSpec, prof: dict[str, Any], variant: str) -> list[str]:
+    """The profile's overrides that the row label already shows: without any one of them the
+    variant label would differ (`method.ilad.lambda0_prime=0` gives "lambda0'=0", `--demos 100`
+    "100 demos"). Results leave them out of their profile label (`profiles.profile_label`), so an
+    ablation run with `--set` is a row of its profile's table, not a profile of its own. Only
+    built-in profiles are re-resolved; for a profile file every override stays in the label."""
+    from ilad_bench.profiles import available_profiles, changes_results, load_profile
+
+    overrides = list(prof.get("overrides", []))
+    if prof.get("profile") not in available_profiles():
+        return []
+    shown = []
+    for o in overrides:
+        if not changes_results(o):
+            continue
+        without = load_profile(str(prof["profile"]), [x for x in overrides if x != o])
+        if variant_label(spec, build_config(spec, without), without) != variant:
+            shown.append(o)
+    return shown
+
+
 def row_label(method: str, variant: str) -> str:
     """Table row: display name plus variant in parentheses, e.g. "ILAD (T=20, large)"."""
     name = DISPLAY_NAMES.get(method, method)
@@ -662,6 +683,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
             **{k: config[k] for k in ("method", "variant", "label", "category", "seed")},
             "profile": prof["profile"],
             "overrides": list(prof.get("overrides", [])),
+            "overrides_in_label": overrides_in_label(spec, prof, config["variant"]),
             "split": "test",
             "iteration": it,
             "test_objects": test_ids,

@@ -102,7 +102,7 @@ def load_result(run_dir: Path) -> Result:
         raise ValueError(f"malformed {RESULT_FILE}: {problem}")
     return Result(
         method=data["method"], variant=str(data.get("variant", "")), label=data["label"], category=data["category"],
-        seed=int(data["seed"]), profile=profile_label(str(data.get("profile", "")), data.get("overrides") or []), success_at_end=float(data["success_at_end"]),
+        seed=int(data["seed"]), profile=profile_label(str(data.get("profile", "")), data.get("overrides") or [], data.get("overrides_in_label") or []), success_at_end=float(data["success_at_end"]),
         success_once=float(data["success_once"]), trials=int(data.get("trials", 0)),
         train_wall_s=float(data.get("train_wall_s", 0.0)), run_dir=Path(run_dir),
         lifted_at_end=None if data.get("lifted_at_end") is None else float(data["lifted_at_end"]),
