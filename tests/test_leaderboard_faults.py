@@ -261,3 +261,14 @@ def test_note_sets_and_clears_a_profiles_note_and_refuses_unknown_names(board: P
     leaderboard.set_note("quick", "", root=board)
     assert "notes" not in read_json(rl) and "notes" not in read_json(dapg)
     assert "Note:" not in (board / "README.md").read_text()
+
+
+def test_readme_lists_the_profiles_with_links_to_their_sections(board: Path, tmp_path: Path) -> None:
+    assert leaderboard.heading_anchor("Profile `cpu (demos 0bffb083)`") == "profile-cpu-demos-0bffb083"
+    assert leaderboard.heading_anchor("Profile `quick + method.rl.kl_target=0.05`") == "profile-quick--methodrlkl_target005"
+    _write_run(tmp_path / "x", "rl", "RL", "bottle", 1, 0.2)
+    leaderboard.add([tmp_path / "x"], root=board, profile="quick (demos 0b)")
+    readme = (board / "README.md").read_text()
+    assert "- [`quick`](#profile-quick): DAPG+PC: 1 run; RL: 1 run" in readme
+    assert "- [`quick (demos 0b)`](#profile-quick-demos-0b): RL: 1 run" in readme
+    assert readme.index("- [`quick`]") < readme.index("## Profile `quick`")

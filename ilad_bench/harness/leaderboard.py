@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -319,6 +320,18 @@ def _markdown_tables(t: tables.Table) -> list[str]:
     return "\n\n".join(b for b in (x.strip("\n") for x in blocks) if b.startswith("|")).splitlines()
 
 
+def heading_anchor(title: str) -> str:
+    """The link anchor GitHub gives a markdown heading: lower case, punctuation but `-` and `_`
+    dropped, spaces as hyphens ("Profile `cpu (demos 0bffb083)`" -> "profile-cpu-demos-0bffb083")."""
+    return re.sub(r"[^\w\- ]", "", title.strip().lower()).replace(" ", "-")
+
+
+def _contents_line(profile: str, datas: list[dict[str, Any]]) -> str:
+    """One line of the README's list of profiles: link, rows and their runs."""
+    rows = "; ".join(f"{d['label']}: {len(d['runs'])} run{'s' if len(d['runs']) != 1 else ''}" for d in datas)
+    return f"- [`{profile}`](#{heading_anchor(f'Profile `{profile}`')}): {rows}"
+
+
 def render_readme(files: list[tuple[Path, dict[str, Any]]]) -> str:
     """The text of leaderboard/README.md for validated results files (`load_all`)."""
     lines = ["# Leaderboard", "",
@@ -330,6 +343,8 @@ def render_readme(files: list[tuple[Path, dict[str, Any]]]) -> str:
     profiles = sorted({d["profile"] for _, d in files})
     if not files:
         lines.append("No results yet.")
+    else:
+        lines += ["Profiles:", ""] + [_contents_line(prof, [d for _, d in files if d["profile"] == prof]) for prof in profiles] + [""]
     for prof in profiles:
         rs = []
         for p, d in files:
