@@ -121,8 +121,12 @@ def overrides_in_label(spec: MethodSpec, prof: dict[str, Any], variant: str) -> 
     for o in overrides:
         if not changes_results(o):
             continue
-        without = load_profile(str(prof["profile"]), [x for x in overrides if x != o])
-        if variant_label(spec, build_config(spec, without), without) != variant:
+        try:
+            without = load_profile(str(prof["profile"]), [x for x in overrides if x != o])
+            other = variant_label(spec, build_config(spec, without), without)
+        except IladBenchError:  # the rest alone is not a valid setting: keep the override in the label
+            continue
+        if other != variant:
             shown.append(o)
     return shown
 
