@@ -2,17 +2,15 @@
 generations.
 
 PyTorch picks its CPU kernels at run time by the vector instructions the CPU has (ATen's
-DEFAULT, AVX2 or AVX512 kernels). Kernels of other widths sum in another order, so the same
-computation rounds differently: the grasp library, the CEM demos and training then diverge
-between, say, an AVX-512 machine and an AVX2 one. Measured on the development VM (AMD EPYC,
-AVX2, 2026-12-19; 2 smoke-CEM bottle demos, fresh grasp cache each time): with
-`ATEN_CPU_CAPABILITY=default` every grasp-library file and the demo file got other bytes;
-numpy's dispatch (`NPY_DISABLE_CPU_FEATURES=X86_V3`), OpenBLAS's (`OPENBLAS_CORETYPE=Prescott`)
-and MKL's (`MKL_CBWR=COMPATIBLE`) left all of them unchanged. So the suite pins ATen's kernels to
-AVX2 wherever the CPU has AVX2 and FMA (every x86-64 machine of the last decade), and leaves
-machines without them to torch's own choice. On an AVX2 machine the pin is what torch picks
-anyway (same bytes as before); on an AVX-512 machine it trades a little speed for the AVX2
-machines' numbers. Provenance records the capability in effect (`machine.torch_cpu_capability`).
+DEFAULT, AVX2 or AVX512 kernels). Kernels of other widths may sum in another order and round
+differently. Measured (2 smoke-CEM bottle demos, fresh grasp cache each time; docs/demos.md): on
+an AVX2 VM, `ATEN_CPU_CAPABILITY=default` gave every grasp-library file and the demo file other
+bytes, while numpy's, OpenBLAS's and MKL's dispatch changed nothing; on an AVX-512 VM, the AVX512
+kernels and the AVX2 ones gave the AVX2 VM's bytes. So the suite pins ATen's kernels to AVX2
+wherever the CPU has AVX2 and FMA (every x86-64 machine of the last decade): one kernel width
+for every run, at no measured cost in bytes, and leaves machines without them to torch's own
+choice. Grasps and demos made under other kernels get cache keys of their own (`kernel_key`).
+Provenance records the capability in effect (`machine.torch_cpu_capability`).
 
 The pin must be set before torch runs its first CPU operation (importing torch is fine): the
 `ilad-bench` command and the tests do it first thing (`pin_cpu_numerics`), and worker
@@ -78,3 +76,15 @@ def pin_cpu_numerics(environ: MutableMapping[str, str] | None = None, flags: fro
         return None
     env[PIN_VAR] = PIN_VALUE
     return PIN_VALUE
+
+
+def kernel_key() -> dict[str, str]:
+    """The part of a cache key that names torch's CPU kernels: empty under AVX2 (the pinned
+    kernels, so every key made before the pin stays valid), else `{"torch_cpu": capability}`
+    (e.g. DEFAULT or AVX512), so that grasps and demos made with other kernels, whose bytes
+    may differ (the portable ones did, docs/demos.md), get a cache entry of their own instead of
+    being mixed with the AVX2 ones."""
+    import torch
+
+    capability = torch.backends.cpu.get_cpu_capability()
+    return {} if capability == "AVX2" else {"torch_cpu": capability}

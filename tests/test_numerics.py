@@ -65,3 +65,22 @@ def test_the_command_pins_before_torch_runs_and_the_doctor_says_so() -> None:
     cpu = json.loads(out.stdout)["cpu"]
     assert cpu["torch_capability"] == "AVX2" and cpu["pinned"] == "avx2"
     assert {"avx2", "fma"} <= set(cpu["simd"])
+
+
+@pytest.mark.skipif(not numerics.REQUIRED_FLAGS <= numerics.cpu_flags(), reason="the CPU has no AVX2 + FMA")
+def test_demos_made_with_other_kernels_get_a_dataset_key_of_their_own() -> None:
+    # The pinned kernels add nothing to the key (datasets made before the pin keep their folder:
+    # the bottle cpu-profile demos are bottle-train-cem-20-6f1d21bb on every machine since session
+    # 9); the portable kernels, which plan other bytes, name themselves in it.
+    code = ("from ilad_bench.numerics import pin_cpu_numerics, kernel_key\npin_cpu_numerics()\n"
+            "from ilad_bench.demos.generate import DemoSpec, dataset_dir\n"
+            "ids = ('bottle-004', 'bottle-007', 'bottle-009', 'bottle-012', 'bottle-015', 'bottle-023',"
+            " 'bottle-025', 'bottle-028', 'bottle-030', 'bottle-031')\n"  # profile cpu's training bottles
+            "print(kernel_key(), dataset_dir(DemoSpec('bottle', 20, profile='smoke', objects=ids), '/d').name)")
+    env = {k: v for k, v in os.environ.items() if k != "ATEN_CPU_CAPABILITY"}
+    pinned = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    portable = subprocess.run([sys.executable, "-c", code], env={**env, "ATEN_CPU_CAPABILITY": "default"},
+                              capture_output=True, text=True, check=True)
+    assert pinned.stdout.split() == ["{}", "bottle-train-cem-20-6f1d21bb"]
+    assert portable.stdout.startswith("{'torch_cpu': 'DEFAULT'} bottle-train-cem-20-")
+    assert portable.stdout.split()[-1] != "bottle-train-cem-20-6f1d21bb"

@@ -37,6 +37,7 @@ from ilad_bench.demos.synthesis import SynthesisConfig
 from ilad_bench.demos.validate import ValidationConfig
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.io import hash_json, without_new_defaults
+from ilad_bench.numerics import kernel_key
 
 PLANNERS = ("cem", "rrt")
 #: DemoSpec fields of the closing phase (in the dataset key only when it is on).
@@ -183,8 +184,10 @@ class DemoSpec:
         # v3: attempts are pure functions of their index (fresh scenes and seeds per attempt) and
         # a dataset is the first `num` successes by index (`chosen_attempts`): the same content
         # for any number of workers or interruptions. v2 datasets depended on both.
+        # Torch's CPU kernels, where they are not the pinned AVX2 ones: other kernels plan other
+        # demos from the same settings (docs/demos.md), so their datasets are kept apart.
         return {"spec": spec, "profile": profile, "object_ids": self.object_ids(), "physics": physics,
-                "grasp_library": LIBRARY_VERSION, "v": DEMO_KEY_VERSION}
+                "grasp_library": LIBRARY_VERSION, "v": DEMO_KEY_VERSION, **kernel_key()}
 
     def object_ids(self) -> list[str]:
         """The objects demos are made on."""

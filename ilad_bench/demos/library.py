@@ -2,7 +2,8 @@
 
 `cache_dir()/grasps/{category}/{object_id}-{key}.npz` holds every candidate of one synthesis
 run (object frame), its validity from the physics test and its worst displacement; the key
-hashes the object's visual mesh, the synthesis and validation settings and `LIBRARY_VERSION`,
+hashes the object's visual mesh, the synthesis and validation settings, `LIBRARY_VERSION` and
+torch's CPU kernels where they are not the pinned AVX2 ones (`ilad_bench.numerics.kernel_key`),
 so a changed object or setting makes a new file and a finished one is never redone.
 """
 
@@ -19,6 +20,7 @@ from ilad_bench.demos.synthesis import Grasps, SynthesisConfig
 from ilad_bench.demos.validate import ValidationConfig, diversity
 from ilad_bench.errors import IladBenchError
 from ilad_bench.io import atomic_write_bytes, hash_json, sha256_file
+from ilad_bench.numerics import kernel_key
 
 #: Bump when synthesis or validation code changes what they produce.
 LIBRARY_VERSION = 1
@@ -69,6 +71,7 @@ def library_path(asset, syn: SynthesisConfig, val: ValidationConfig, rest_index:
             "rest": _rest_hash(asset),
             "rest_index": rest_index,
             "v": LIBRARY_VERSION,
+            **kernel_key(),  # other torch CPU kernels synthesize other bytes (ilad_bench.numerics)
         }
     )[:16]
     tag = "all" if rest_index is None else f"r{rest_index:02d}"

@@ -11,7 +11,11 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Register the tasks, then run ManiSkill's trajectory replay with `argv`."""
+    """Pin torch's CPU kernels as the `ilad-bench` command does, register the tasks, then run
+    ManiSkill's trajectory replay with `argv`."""
+    from ilad_bench.numerics import pin_cpu_numerics
+
+    pin_cpu_numerics()  # before torch's first CPU op: the kernels the datasets were made with
     import ilad_bench.tasks  # noqa: F401  (registers ILADRelocate*-v1)
     from mani_skill.trajectory import replay_trajectory
 
