@@ -275,4 +275,7 @@ def main(argv: list[str]) -> int:
 if __name__ == "__main__":  # pragma: no cover
     import sys
 
+    from ilad_bench.numerics import pin_cpu_numerics
+
+    pin_cpu_numerics()  # before torch's first CPU op, as the `ilad-bench` command does
     raise SystemExit(main(sys.argv[1:]))
