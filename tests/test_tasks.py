@@ -12,6 +12,7 @@ import pytest
 import torch
 
 import ilad_bench.tasks  # noqa: F401
+from ilad_bench import assets
 from ilad_bench.errors import IladBenchError
 from ilad_bench.tasks import RelocateTaskFactory, make_vec_env, register_tasks
 from ilad_bench.tasks.relocate import (CATEGORY_ENV_IDS, GENERIC_ENV_ID, GOAL_HIGH, GOAL_LOW, MAX_DENSE_REWARD,
@@ -453,6 +454,15 @@ def test_gpu_check_dry_run_runs_on_cpu() -> None:
     from ilad_bench.bench.gpu_tasks import main
 
     assert main(["--dry-run", "--category", "can", "--num-objects", "1", "--steps", "3"]) == 0
+
+
+def test_bench_env_times_an_object_of_the_category_it_is_given() -> None:
+    from ilad_bench.bench.env import timed_object
+
+    assert timed_object("can", None) == CAN  # the README's figures were timed on can-001
+    bottle = timed_object("bottle", None)
+    assert bottle.startswith("bottle-") and bottle in assets.object_ids("bottle", "train")
+    assert timed_object("bottle", "bottle-007") == "bottle-007"  # an explicit object stands
 
 
 def test_cpu_env_draws_an_object_per_reset_and_parks_the_others() -> None:

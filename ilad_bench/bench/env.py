@@ -47,8 +47,9 @@ class BenchEnvConfig:
     """Time the relocate task against MuJoCo Adroit relocate on one core."""
 
     category: str = "can"
-    object_id: str = "can-001"
-    """One object (the timing of one scene does not depend on which of the category)."""
+    object_id: str | None = None
+    """One object (the timing of one scene does not depend on which of the category); default:
+    the category's first train object (can-001 for can)."""
     episodes: int = 6
     """Episodes per row (scripted grasp-and-carry, 100 steps each)."""
     pointcloud_steps: int = 60
@@ -197,9 +198,19 @@ def best_of(rows: list[dict[str, float]]) -> dict[str, float]:
     return max(rows, key=lambda r: r["steps_per_s"])
 
 
+def timed_object(category: str, object_id: str | None) -> str:
+    """The object `bench env` times: `object_id`, or the category's first train object."""
+    if object_id is not None:
+        return object_id
+    from ilad_bench.bench.control import object_subset
+
+    return object_subset(category, "train", 1)[0]
+
+
 def main(argv: list[str]) -> int:
     """Print the env benchmark."""
     cfg = tyro.cli(BenchEnvConfig, args=argv, prog="ilad-bench bench env", description=__doc__)
+    cfg = dataclasses.replace(cfg, object_id=timed_object(cfg.category, cfg.object_id))
     import torch
 
     torch.set_num_threads(1)
