@@ -215,7 +215,7 @@ def main(argv: list[str]) -> int:
 
     torch.set_num_threads(1)
     rows: dict[str, dict[str, float]] = {}
-    print(f"machine: {_load()} (before)")
+    print(f"machine: {_load()} (before); object {cfg.object_id}")
     timers = {"ours, state obs": TaskTimer(cfg.category, cfg.object_id)}
     if cfg.grasp_rows:
         from ilad_bench.tasks.scripted import PREVIOUS_CLOSED_FINGERS
@@ -279,7 +279,7 @@ def main(argv: list[str]) -> int:
     if cfg.json_out:
         from ilad_bench import io
 
-        io.atomic_write_json(cfg.json_out, dict(machine=_load(), rows=rows))
+        io.atomic_write_json(cfg.json_out, dict(machine=_load(), object_id=cfg.object_id, rows=rows))
     return 0
 
 
