@@ -623,7 +623,8 @@ def evaluate_poses(obj_pose: torch.Tensor, goal_pos: torch.Tensor, rest_com_heig
                    palm_pose: torch.Tensor) -> dict[str, torch.Tensor]:
     """The task's evaluation from (B, ...) poses: success, fail (non-finite or exploding state),
     lifted (touching and the centre of mass `LIFT_THRESHOLD` above rest), the object-goal distance,
-    and the inputs the observation and reward reuse."""
+    the goal (`goal_pos`, so an evaluation can record where each trial ended against its goal) and
+    the inputs the observation and reward reuse."""
     obj_pos = obj_pose[:, :3]
     dist = torch.linalg.norm(obj_pos - goal_pos, dim=1)
     finite = torch.isfinite(torch.cat([qpos, qvel, obj_pose, lin_vel, ang_vel], dim=1)).all(1)
@@ -633,7 +634,7 @@ def evaluate_poses(obj_pose: torch.Tensor, goal_pos: torch.Tensor, rest_com_heig
     success = (dist < SUCCESS_DISTANCE) & ~fail
     lifted = touching & (obj_pos[:, 2] - rest_com_height > LIFT_THRESHOLD) & ~fail
     return dict(success=success, fail=fail, lifted=lifted, obj_to_goal_dist=torch.nan_to_num(dist, nan=1e3),
-                touching=touching, object_pose=obj_pose, palm_pose=palm_pose, qpos=qpos, qvel=qvel)
+                touching=touching, object_pose=obj_pose, goal_pos=goal_pos, palm_pose=palm_pose, qpos=qpos, qvel=qvel)
 
 
 def sanitize_obs(x: torch.Tensor) -> torch.Tensor:

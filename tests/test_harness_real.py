@@ -34,7 +34,12 @@ def test_smoke_sweep_two_methods_two_seeds_then_table(tmp_path: Path, capsys: py
     a = read_json(tmp_path / folders[1] / "bottle" / "seed0" / "eval_test.json")
     b = read_json(tmp_path / folders[0] / "bottle" / "seed0" / "eval_test.json")
     assert [t["seed"] for t in a["per_trial"]] == [t["seed"] for t in b["per_trial"]]
+    assert [t["goal_pos"] for t in a["per_trial"]] == [t["goal_pos"] for t in b["per_trial"]]
     assert a["test_objects"] == b["test_objects"]
+    # each trial records where its object ended against its goal: their distance is goal_dist_at_end
+    for t in a["per_trial"] + b["per_trial"]:
+        gap = sum((o - g) ** 2 for o, g in zip(t["object_pos_at_end"], t["goal_pos"])) ** 0.5
+        assert gap == pytest.approx(t["goal_dist_at_end"], abs=2e-4)
     capsys.readouterr()
     assert table_cmd.main(["--runs", str(tmp_path), "--reps", "200"]) == 0
     table = capsys.readouterr().out.split("\n\n")[1].splitlines()

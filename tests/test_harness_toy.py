@@ -188,11 +188,15 @@ def test_evaluate_counts_success_at_end_and_once() -> None:
 
 
 class LiftingToyVecEnv(ToyVecEnv):
-    """The toy task with the relocate task's graded info: `lifted` (x > 0) and the goal distance."""
+    """The toy task with the relocate task's graded info: `lifted` (x > 0), the goal distance, and
+    the object's pose (x, y, z = 0.5, identity quaternion) and the goal (x, y, z = 0.5)."""
 
     def step(self, action: Any) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor, dict]:
         obs, reward, term, trunc, info = super().step(action)
-        info.update(lifted=self.pos[:, 0] > 0, obj_to_goal_dist=(self.goal - self.pos).norm(dim=1))
+        n = self.pos.shape[0]
+        pose = torch.cat([self.pos, torch.full((n, 1), 0.5), torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(n, 4)], dim=1)
+        info.update(lifted=self.pos[:, 0] > 0, obj_to_goal_dist=(self.goal - self.pos).norm(dim=1),
+                    object_pose=pose, goal_pos=torch.cat([self.goal, torch.full((n, 1), 0.5)], dim=1))
         return obs, reward, term, trunc, info
 
 
@@ -210,6 +214,11 @@ def test_evaluate_reports_lifted_and_goal_distance_at_the_end() -> None:
     goal, start = env.goal[0].clone(), env.pos[0].clone()
     end = start + torch.tensor([0.75, 0.0])
     assert right["per_trial"][0]["goal_dist_at_end"] == pytest.approx(float((goal - end).norm()), abs=1e-5)
+    # per trial, where the object ended and the goal, [x, y, z] (the pose's quaternion left out)
+    assert right["per_trial"][0]["object_pos_at_end"] == pytest.approx([*end.tolist(), 0.5], abs=1e-4)
+    assert right["per_trial"][0]["goal_pos"] == pytest.approx([*goal.tolist(), 0.5], abs=1e-4)
+    assert right["per_trial"][0]["goal_pos"] == left["per_trial"][0]["goal_pos"]
+    assert "object_pos_at_end" not in evaluate(ToyAgent(0.0, np.zeros(2)), ToyVecEnv(2, "train", 0), 2, seed_base=3)["per_trial"][0]
 
 
 def test_evaluate_is_fixed_by_seed_base() -> None:

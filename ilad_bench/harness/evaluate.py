@@ -9,7 +9,10 @@ last step and `success_once` whether it was ever set.
 
 Tasks whose info also has `lifted` (the relocate task: object held at least 1.5 cm above its
 resting height) get `lifted_at_end`, and those with `obj_to_goal_dist` get `goal_dist_at_end`
-(metres): graded figures for budgets too small to reach the goal, never the headline.
+(metres): graded figures for budgets too small to reach the goal, never the headline. Tasks whose
+info has `object_pose` and `goal_pos` also get, per trial, `object_pos_at_end` and `goal_pos`
+([x, y, z] in metres): where each trial ended against its goal, so a policy that carries to one
+fixed place whatever the goal shows in `eval_test.json` without a replay.
 """
 
 from __future__ import annotations
@@ -27,6 +30,10 @@ SPLIT_SEED_OFFSET = {"test": 0, "train": 500_000}
 #: Graded figures: task info key -> (result key, type), taken at each trial's last live step.
 GRADED = {"lifted": ("lifted_at_end", bool), "obj_to_goal_dist": ("goal_dist_at_end", float)}
 
+#: Per-trial positions: task info key -> per-trial key, the first 3 entries ([x, y, z]) of the info
+#: value at each trial's last live step, rounded to 0.1 mm (None where not finite: a failed trial).
+POSITIONS = {"object_pose": "object_pos_at_end", "goal_pos": "goal_pos"}
+
 
 def _np(x: Any) -> np.ndarray:
     if hasattr(x, "detach"):
@@ -39,7 +46,8 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
 
     Returns the means `success_at_end`, `success_once`, `return` (undiscounted episode return),
     `episode_len`, `lifted_at_end` and `goal_dist_at_end` when the task reports them (else None),
-    and per-trial lists `per_trial` ({seed, success_at_end, success_once, return, ...}).
+    and per-trial lists `per_trial` ({seed, success_at_end, success_once, return, ...}, with the
+    `POSITIONS` when the task reports them).
     """
     import torch
 
@@ -56,6 +64,7 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
             at_end = np.zeros(n_env, dtype=bool)
             once = np.zeros(n_env, dtype=bool)
             graded: dict[str, np.ndarray] = {}  # info key -> value at the last live step
+            positions: dict[str, np.ndarray] = {}  # info key -> (n_env, 3) at the last live step
             ret = np.zeros(n_env, dtype=np.float64)
             length = np.zeros(n_env, dtype=np.int64)
             for _ in range(horizon):
@@ -70,6 +79,9 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
                 for key in GRADED.keys() & info.keys():
                     now = _np(info[key]).astype(np.float64).reshape(n_env)
                     graded[key] = np.where(alive, now, graded.get(key, now))
+                for key in POSITIONS.keys() & info.keys():
+                    now = _np(info[key]).astype(np.float64).reshape(n_env, -1)[:, :3]
+                    positions[key] = np.where(alive[:, None], now, positions.get(key, now))
                 done = _np(truncated).astype(bool).reshape(n_env) | (_np(terminated).astype(bool).reshape(n_env) & fail)
                 alive &= ~done
                 if not alive.any():
@@ -85,6 +97,8 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
                 for key, values in graded.items():
                     name, kind = GRADED[key]
                     trial[name] = kind(values[j])
+                for key, values in positions.items():
+                    trial[POSITIONS[key]] = [round(float(v), 4) if np.isfinite(v) else None for v in values[j]]
                 per_trial.append(trial)
     return {
         "trials": len(per_trial),
