@@ -59,6 +59,11 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
     capsys.readouterr()
     assert eval_cmd.main([str(rd), "--out", str(tmp_path / "re.json")]) == 0
     assert read_json(tmp_path / "re.json")["per_trial"] == res["per_trial"]
+    # the goal probe is for the relocate task's state layout: the toy's state is refused by name
+    with pytest.raises(IladBenchError, match="relocate task"):
+        eval_cmd.main([str(rd), "--goal-gain"])
+    with pytest.raises(IladBenchError, match="--goal-shift must be a positive"):
+        eval_cmd.main([str(rd), "--goal-gain", "--goal-shift", "0"])
     assert plot_cmd.main(["--runs", str(tmp_path), "--out", str(tmp_path / "curves.png")]) == 0
     assert (tmp_path / "curves.png").read_bytes()[:4] == b"\x89PNG"
     mtime = (rd / "eval_test.json").stat().st_mtime_ns

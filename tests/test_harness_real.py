@@ -62,6 +62,14 @@ def test_smoke_sweep_two_methods_two_seeds_then_table(tmp_path: Path, capsys: py
     assert read_json(tmp_path / "re.json")["per_trial"] == read_json(rd / "eval_test.json")["per_trial"]
     if video:
         assert (tmp_path / "rl.mp4").stat().st_size > 1000
+    # the goal probe on ILAD (point-cloud policy) evaluates the same trials and reports every axis
+    ilad = tmp_path / folders[0] / "bottle" / "seed0"
+    assert eval_cmd.main([str(ilad), "--goal-gain", "--out", str(tmp_path / "gain.json")]) == 0
+    probed = read_json(tmp_path / "gain.json")
+    assert probed["per_trial"] == read_json(ilad / "eval_test.json")["per_trial"]
+    phases = probed["goal_gain"]["phases"]
+    assert phases and all(sorted(p["gain"]) == ["x", "y", "z"] for p in phases)
+    assert sum(p["samples"] for p in phases) >= sum(t["episode_len"] for t in probed["per_trial"])
 
 
 @pytest.mark.slow

@@ -231,3 +231,38 @@ def test_evaluate_is_fixed_by_seed_base() -> None:
 
 
 METHOD_B = dataclasses.replace(METHOD, name="toy_b", summary="The toy learner under a second name.")
+
+
+def test_goal_gain_of_a_proportional_controller_is_its_gain() -> None:
+    from ilad_bench.harness.evaluate import evaluate
+    from ilad_bench.harness.goal_gain import goal_gain
+
+    columns = {0: [2], 1: [3]}  # the toy's state (pos, goal - pos): the goal moves columns 2, 3
+    agent = ToyAgent(0.5, np.zeros(2))  # a = 0.5 (goal - pos), never clipped on these trials
+    res = goal_gain(agent, ToyVecEnv(3, "test", 0), 5, seed_base=20, shift=0.05, goal_columns=columns)
+    # the probe changes nothing about the evaluation: same trials, same actions
+    assert res["evaluation"]["per_trial"] == evaluate(agent, ToyVecEnv(3, "test", 0), 5, seed_base=20)["per_trial"]
+    # 15-step episodes: only the first phase; 5 trials x 15 steps (not the last batch's spare env)
+    assert [p["steps"] for p in res["phases"]] == ["0-29"] and res["phases"][0]["samples"] == 5 * 15
+    assert res["phases"][0]["gain"] == pytest.approx({"x": 0.5, "y": 0.5}, abs=1e-3)
+    assert res["phases"][0]["cross"] == pytest.approx(0.0, abs=1e-3)
+    # a policy that ignores the goal (a constant push) has no gain
+    blind = goal_gain(ToyAgent(0.0, np.array([0.3, -0.2])), ToyVecEnv(3, "test", 0), 5, seed_base=20, goal_columns=columns)
+    assert blind["phases"][0]["gain"] == {"x": 0.0, "y": 0.0}
+    with pytest.raises(ValueError, match="positive"):
+        goal_gain(agent, ToyVecEnv(3, "test", 0), 5, seed_base=20, shift=0.0, goal_columns=columns)
+
+
+def test_summarize_gains_by_phase_hand_computed() -> None:
+    from ilad_bench.harness.goal_gain import summarize_gains
+
+    steps = np.array([0, 29, 30, 75])
+    gains = np.zeros((4, 2, 2))
+    gains[:, 0, 0] = [1.0, 3.0, 5.0, -2.0]  # d a_x / d goal_x
+    gains[:, 1, 1] = [0.0, 1.0, 0.0, 4.0]  # d a_y / d goal_y
+    gains[:, 0, 1] = [2.0, -2.0, 0.0, 1.0]  # d a_y / d goal_x: the cross term
+    rows = summarize_gains(steps, gains, axes=("x", "y"), phases=((0, 30), (30, 60), (60, None), (200, 300)))
+    assert [r["steps"] for r in rows] == ["0-29", "30-59", "60-end"]  # the empty phase left out
+    assert rows[0] == {"steps": "0-29", "gain": {"x": 2.0, "y": 0.5}, "cross": 1.0, "samples": 2}  # |2|,|-2|,0,0
+    assert rows[1]["gain"] == {"x": 5.0, "y": 0.0} and rows[1]["cross"] == 0.0
+    assert rows[2]["gain"] == {"x": -2.0, "y": 4.0} and rows[2]["cross"] == 0.5  # (|1| + 0) / 2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import sys
 from pathlib import Path
@@ -31,6 +32,13 @@ class EvalConfig:
     """Trials recorded in the video."""
     out: Path | None = None
     """Also write the result JSON here (atomically)."""
+    goal_gain: bool = False
+    """Also measure goal following (the relocate task): at every step, the policy's palm action
+    with the goal shifted by +-goal-shift along x, y and z; reports the palm action's change per
+    metre of goal by axis and episode phase (near 0: a policy that ignores the goal). Same trials
+    and actions as without it; 7 policy calls per step instead of 1."""
+    goal_shift: float = 0.1
+    """The goal shift of --goal-gain, metres."""
 
 
 class _RecordingEnv:
@@ -80,6 +88,8 @@ def main(argv: list[str]) -> int:
     from ilad_bench.io import atomic_write_json, read_json
 
     cfg = tyro.cli(EvalConfig, args=argv, prog="ilad-bench eval")
+    if cfg.goal_shift <= 0:
+        raise IladBenchError(f"--goal-shift must be a positive distance in metres (default 0.1), got {cfg.goal_shift}")
     job = job_from_run_dir(cfg.run_dir)
     spec, mcfg, _, _ = job.resolve()
     prof = job.profile
@@ -104,7 +114,14 @@ def main(argv: list[str]) -> int:
     ctx = job_context(prof, tasks["train"], job.seed, cfg.run_dir, rng=np.random.default_rng(job.seed),
                       logger=MetricsLogger(cfg.run_dir, prefix="[eval] "), checkpoints=store)
     agent = spec.load_agent(mcfg, state, ctx)
-    res = evaluate_split(agent, tasks[cfg.split], cfg.split, trials, int(prof["task"]["num_envs"]), int(h["eval_seed"]))
+    split_args = (agent, tasks[cfg.split], cfg.split, trials, int(prof["task"]["num_envs"]), int(h["eval_seed"]))
+    if cfg.goal_gain:
+        from ilad_bench.harness.goal_gain import goal_gain
+
+        probe = evaluate_split(*split_args, run=functools.partial(goal_gain, shift=cfg.goal_shift))
+        res = {**probe.pop("evaluation"), "goal_gain": probe}
+    else:
+        res = evaluate_split(*split_args)
     res = {"run_dir": str(cfg.run_dir), "split": cfg.split, "iteration": it, **res}
     if cfg.video is not None:
         _video(cfg, prof, mcfg, job, agent, seed_base)

@@ -17,7 +17,7 @@ fixed place whatever the goal shows in `eval_test.json` without a replay.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -113,14 +113,17 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
     }
 
 
-def evaluate_split(agent: Agent, task: Any, split: str, trials: int, num_envs: int, eval_seed: int) -> dict[str, Any]:
+def evaluate_split(agent: Agent, task: Any, split: str, trials: int, num_envs: int, eval_seed: int,
+                   run: Callable[[Agent, VecEnv, int, int], dict[str, Any]] = evaluate) -> dict[str, Any]:
     """The harness's evaluation of `agent` on the `split` objects ("test": unseen, "train"): a
     fresh env of `task` (a `TaskFactory`; `num_envs` parallel scenes, made with seed
     `eval_seed`) and `trials` episodes with the split's fixed seeds (`SPLIT_SEED_OFFSET`), so
     every method, the final test, the learning curves and `ilad-bench eval` face the same trials.
-    A fresh env each time: a PhysX scene is not history-independent across seeded resets."""
+    A fresh env each time: a PhysX scene is not history-independent across seeded resets.
+    `run(agent, env, trials, seed_base)` runs the trials (`evaluate`; `goal_gain.goal_gain` adds
+    its probe)."""
     env = task.make(int(num_envs), split=split, seed=int(eval_seed))
     try:
-        return evaluate(agent, env, int(trials), int(eval_seed) + SPLIT_SEED_OFFSET[split])
+        return run(agent, env, int(trials), int(eval_seed) + SPLIT_SEED_OFFSET[split])
     finally:
         env.close()
