@@ -286,3 +286,15 @@ def test_an_ablation_set_by_override_is_a_row_of_its_profile_not_a_profile_of_it
     assert profile_label("cpu", ["demos.num=1000", "method.ilad.joint_learning_interval=20", "method.ilad.kl_target=0.05",
                                  "harness.cores_per_job=1"], in_label) == "cpu + method.ilad.kl_target=0.05"
     assert profile_label("cpu", ["method.ilad.lambda0_prime=0"], ["method.ilad.lambda0_prime=0"]) == "cpu"
+
+
+def test_collect_follows_symlinked_run_folders_once(runs: Path, tmp_path: Path) -> None:
+    # a folder of links selects runs (here: the DAPG+PC bottle runs); a loop of links ends
+    pick = tmp_path / "pick"
+    (pick / "dapg_pc").mkdir(parents=True)
+    (pick / "dapg_pc" / "bottle").symlink_to(runs / "dapg_pc" / "bottle", target_is_directory=True)
+    (pick / "loop").symlink_to(pick, target_is_directory=True)
+    (pick / "again").symlink_to(runs / "dapg_pc", target_is_directory=True)  # the same runs, a second way in
+    found, skipped = results.collect(pick)
+    assert sorted(r.seed for r in found) == [0, 1, 2] and {r.method for r in found} == {"dapg_pc"}
+    assert sorted(r.success_at_end for r in found) == [0.2, 0.4, 0.6] and skipped == []

@@ -4,6 +4,7 @@ skipped with a warning; nothing half-written is ever read as a result."""
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 from typing import Any
 
@@ -111,9 +112,20 @@ def load_result(run_dir: Path) -> Result:
 
 
 def run_dirs(root: Path) -> list[Path]:
-    """Every run folder below `root` (a folder holding config.json or eval_test.json)."""
-    root = Path(root)
-    found = {p.parent for name in ("config.json", RESULT_FILE) for p in root.rglob(name)}
+    """Every run folder below `root` (a folder holding config.json or eval_test.json). Symlinked
+    folders are followed (a folder of links to chosen runs is a selection for `table` and
+    `plot`); each real folder is read once, so a link loop ends."""
+    found: set[Path] = set()
+    seen: set[str] = set()
+    for here, subdirs, files in os.walk(Path(root), followlinks=True):
+        real = os.path.realpath(here)
+        if real in seen:
+            subdirs[:] = []
+            continue
+        seen.add(real)
+        subdirs.sort()
+        if "config.json" in files or RESULT_FILE in files:
+            found.add(Path(here))
     return sorted(found)
 
 
