@@ -25,7 +25,7 @@ class PlotConfig:
     out: Path
     """Image file to write (.png, .pdf or .svg)."""
     runs: Path | None = None
-    """Folder searched for run folders (default: $ILAD_BENCH_RUNS, i.e. runs/)."""
+    """Folder searched for run folders, symlinked folders followed (default: $ILAD_BENCH_RUNS, i.e. runs/)."""
     metric: Literal["return", "success", "demo-weight", "demo-advantage-negative"] = "return"
     """What the curves show: normalized return (the paper's Fig. 5), success_at_end, or a
     diagnostic of the demo terms: the mean weight of the demo pairs (DAPG+PC, ILAD) or the share

@@ -20,7 +20,7 @@ class TableConfig:
     improvement between rows. Unfinished or corrupt run folders are skipped with a warning."""
 
     runs: Path | None = None
-    """Folder searched for run folders (default: $ILAD_BENCH_RUNS, i.e. runs/)."""
+    """Folder searched for run folders, symlinked folders followed (default: $ILAD_BENCH_RUNS, i.e. runs/)."""
     table: Literal["main", "ablation", "demo-quality", "t-sweep"] = "main"
     """Which table: main (Tab. 1), ablation (Tab. 2), demo-quality (Tab. 3), t-sweep (supplementary)."""
     format: Literal["markdown", "latex", "csv"] = "markdown"
