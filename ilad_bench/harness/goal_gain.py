@@ -43,6 +43,8 @@ def central_gains(agent: Agent, obs: dict[str, Any], goal_columns: dict[int, lis
     the palm's motion along axis b)."""
     import torch
 
+    from ilad_bench.harness.evaluate import _np
+
     axes = sorted(goal_columns)
     width = int(obs["state"].shape[1])
     if max(c for cols in goal_columns.values() for c in cols) >= width:
@@ -58,7 +60,7 @@ def central_gains(agent: Agent, obs: dict[str, Any], goal_columns: dict[int, lis
             state[:, goal_columns[axis]] += sign * shift
             shifted["state"] = state
             a = agent.act(shifted, deterministic=True)
-            acts.append(np.asarray(a.detach().cpu().numpy() if hasattr(a, "detach") else a, dtype=np.float64))
+            acts.append(_np(a).astype(np.float64))
         out[:, i, :] = (acts[0][:, axes] - acts[1][:, axes]) / (2.0 * shift)
     return out
 
