@@ -8,9 +8,11 @@ from pathlib import Path
 import pytest
 import torch
 
-import ilad_bench.tasks  # noqa: F401  (registers)
 from ilad_bench import paths
 from ilad_bench.tasks.agents import floating_allegro as fa
+from ilad_bench.tasks import register_tasks
+
+register_tasks()  # the relocate envs and the hand agent, for gym.make
 
 
 def test_floating_urdf_is_generated_in_cache_with_wheel_meshes() -> None:

@@ -7,8 +7,10 @@ from pathlib import Path
 import pytest
 
 import ilad_bench.demos  # noqa: F401  (the real stack: fails, not skips, when it does not import)
-import ilad_bench.tasks  # noqa: F401
 from ilad_bench.io import read_json
+from ilad_bench.tasks import register_tasks
+
+register_tasks()  # the relocate envs and the hand agent, for gym.make
 
 
 @pytest.mark.slow

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import torch
 
-import ilad_bench.tasks  # noqa: F401
 from ilad_bench import assets
 from ilad_bench.errors import IladBenchError
 from ilad_bench.tasks import RelocateTaskFactory, make_vec_env, register_tasks
@@ -19,6 +18,8 @@ from ilad_bench.tasks.relocate import (CATEGORY_ENV_IDS, GENERIC_ENV_ID, GOAL_HI
                                        STATE_DIM, STATE_LAYOUT, STATE_OBS_KEYS, state_from_obs, state_slices)
 from ilad_bench.tasks.scripted import ScriptedGrasp
 from ilad_bench.tasks.vec_env import ENV_OBS_MODES, SuiteObservation, suite_obs
+
+register_tasks()  # the relocate envs and the hand agent, for gym.make
 
 CAN, BOTTLE = "can-001", "bottle-004"
 #: The task's quantities in `obs["extra"]`, in `STATE_LAYOUT` order.

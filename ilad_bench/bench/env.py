@@ -83,10 +83,11 @@ class TaskTimer:
                  max_steps: int | None = None, env_kwargs: dict | None = None, grasp_kwargs: dict | None = None):
         import gymnasium as gym
 
-        import ilad_bench.tasks  # noqa: F401
+        from ilad_bench.tasks import register_tasks
         from ilad_bench.tasks.relocate import CATEGORY_ENV_IDS
         from ilad_bench.tasks.vec_env import ENV_OBS_MODES, SuiteObservation
 
+        register_tasks()  # the ILADRelocate*-v1 ids gym.make needs below
         # the suite's obs mode: its env obs mode and observation, as the methods' envs run it
         kw: dict[str, Any] = dict(object_ids=[object_id], obs_mode=ENV_OBS_MODES[obs_mode], physics=physics or {},
                                   **(env_kwargs or {}))

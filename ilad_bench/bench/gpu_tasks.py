@@ -34,7 +34,9 @@ def check(cfg: GpuCheckConfig) -> list[dict]:
     """Run the check; returns one result row per batch size; raises on failure."""
     import torch
 
-    import ilad_bench.tasks  # noqa: F401
+    from ilad_bench.tasks import register_tasks
+
+    register_tasks()
     from ilad_bench.assets import object_ids
     from ilad_bench.tasks import make_vec_env
 

@@ -50,7 +50,6 @@ class RenderConfig:
 
 def _list(argv: list[str]) -> int:
     cfg = tyro.cli(ListConfig, args=argv, prog="ilad-bench tasks list")
-    import ilad_bench.tasks  # noqa: F401  (registers)
     from ilad_bench.assets import object_ids
     from ilad_bench.tasks.relocate import CATEGORY_ENV_IDS, GENERIC_ENV_ID, MAX_EPISODE_STEPS
 
@@ -77,9 +76,9 @@ def render_rollout(cfg: RenderConfig) -> Path:
     import numpy as np
     import torch
 
-    import ilad_bench.tasks  # noqa: F401
     from ilad_bench import io
     from ilad_bench.devices import vulkan_status
+    from ilad_bench.tasks import register_tasks
     from ilad_bench.tasks.relocate import CATEGORY_ENV_IDS, GENERIC_ENV_ID
     from ilad_bench.tasks.scripted import ScriptedGrasp
 
@@ -94,6 +93,7 @@ def render_rollout(cfg: RenderConfig) -> Path:
                         human_render_camera_configs=dict(width=cfg.size, height=cfg.size))
     if cfg.object_id:
         kwargs["object_ids"] = [cfg.object_id]
+    register_tasks()
     env = gym.make(cfg.task, **kwargs)
     try:
         env.reset(seed=cfg.seed)

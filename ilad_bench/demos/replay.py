@@ -16,7 +16,9 @@ def main(argv: list[str] | None = None) -> int:
     from ilad_bench.numerics import pin_cpu_numerics
 
     pin_cpu_numerics()  # before torch's first CPU op: the kernels the datasets were made with
-    import ilad_bench.tasks  # noqa: F401  (registers ILADRelocate*-v1)
+    from ilad_bench.tasks import register_tasks
+
+    register_tasks()  # ILADRelocate*-v1, for replay_trajectory's gym.make
     from mani_skill.trajectory import replay_trajectory
 
     replay_trajectory.main(replay_trajectory.parse_args(argv))
