@@ -34,11 +34,10 @@ def check(cfg: GpuCheckConfig) -> list[dict]:
     """Run the check; returns one result row per batch size; raises on failure."""
     import torch
 
-    from ilad_bench.tasks import register_tasks
+    from ilad_bench.assets import object_ids
+    from ilad_bench.tasks import make_vec_env, register_tasks
 
     register_tasks()
-    from ilad_bench.assets import object_ids
-    from ilad_bench.tasks import make_vec_env
 
     ids = object_ids(cfg.category, "train")[: cfg.num_objects]
     backend = "physx_cpu" if cfg.dry_run else "physx_cuda"
