@@ -272,3 +272,40 @@ def test_readme_lists_the_profiles_with_links_to_their_sections(board: Path, tmp
     assert "- [`quick`](#profile-quick): DAPG+PC: 1 run; RL: 1 run" in readme
     assert "- [`quick (demos 0b)`](#profile-quick-demos-0b): RL: 1 run" in readme
     assert readme.index("- [`quick`]") < readme.index("## Profile `quick`")
+
+
+def test_committed_rows_under_builtin_profile_names_match_the_profiles() -> None:
+    """Every committed row filed as `quick`, `cpu`, ... was made with what that profile resolves
+    to today: a profile edited without relabelling its old rows fails here (and in `check`)."""
+    files = leaderboard.load_all()
+    checked = [p for p, d in files if d["profile"] in ("quick", "cpu")]
+    assert len(checked) >= 4
+    problems, warnings = leaderboard.stale_profile_rows(files)
+    assert problems == [] and warnings == []
+
+
+def test_a_row_whose_profile_changed_since_is_named(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from ilad_bench import profiles
+
+    src = leaderboard.file_for("rl", "", "quick")
+    data = read_json(src)
+    relabelled = {**data, "profile": "quick-old"}
+    files = [(tmp_path / src.name, data), (tmp_path / "rl.quick-old.json", relabelled)]
+    assert leaderboard.stale_profile_rows(files) == ([], [])
+    original = profiles.load_profile
+
+    def edited(name: str, overrides=()):  # quick as if someone had changed its RL iterations
+        prof = original(name, overrides)
+        if name == "quick":
+            prof["method"].setdefault("rl", {})["iterations"] = 7
+        return prof
+
+    monkeypatch.setattr(profiles, "load_profile", edited)
+    problems, warnings = leaderboard.stale_profile_rows(files)
+    assert warnings == [] and len(problems) == len(data["runs"])  # every run of the quick row, none of quick-old
+    assert all(src.name in p and "profile 'quick'" in p and "changed" in p for p in problems)
+    assert [f"seed {e['seed']} run" in p for e, p in zip(data["runs"], problems)] == [True] * len(problems)
+    # a method this machine does not have cannot be checked: a warning, not a problem
+    monkeypatch.setattr(profiles, "load_profile", original)
+    problems, warnings = leaderboard.stale_profile_rows([(tmp_path / "x.quick.json", {**data, "method": "no_such_method"})])
+    assert problems == [] and len(warnings) == 1 and "not checked" in warnings[0]

@@ -50,7 +50,9 @@ class ReadmeConfig:
 
 @dataclasses.dataclass
 class CheckConfig:
-    """Validate every leaderboard results file against leaderboard/schema.json."""
+    """Validate every leaderboard results file against leaderboard/schema.json, and check that
+    the rows filed under a built-in profile's name (quick, cpu, ...) were made with the settings
+    that profile resolves to today."""
 
 
 def add_main(argv: list[str]) -> int:
@@ -91,11 +93,17 @@ def readme_main(argv: list[str]) -> int:
 
 def check_main(argv: list[str]) -> int:
     """`leaderboard check`."""
+    from ilad_bench.errors import IladBenchError
     from ilad_bench.harness import leaderboard
 
     tyro.cli(CheckConfig, args=argv, prog="ilad-bench leaderboard check")
     files = leaderboard.load_all()
-    print(f"{len(files)} results file(s) valid")
+    problems, warnings = leaderboard.stale_profile_rows(files)
+    for w in warnings:
+        print(f"warning: {w}")
+    if problems:
+        raise IladBenchError(f"{len(problems)} run(s) no longer match their profile; the first: {problems[0]}")
+    print(f"{len(files)} results file(s) valid; the rows under built-in profile names match the profiles")
     return 0
 
 

@@ -292,6 +292,55 @@ def load_all(root: Path | None = None) -> list[tuple[Path, dict[str, Any]]]:
     return out
 
 
+def profile_settings_hashes(method: str, profile: str, category: str, seed: int) -> set[str]:
+    """The settings hashes (`settings_hash`, by the current and the legacy rule) that a run of
+    `method` under built-in `profile` as it resolves today, with no overrides, would have:
+    its config.json built as `run` builds it (`harness.job.run_config`), without running."""
+    import dataclasses
+
+    from ilad_bench.harness.job import Job, resolve_method, run_config
+    from ilad_bench.profiles import for_method, load_profile
+
+    spec = resolve_method(method)
+    scoped = for_method(load_profile(profile), spec.name, {f.name for f in dataclasses.fields(spec.config_cls)})
+    job = Job(method=method, category=category, seed=seed, profile=scoped, out=str(Path.cwd()))
+    config = run_config(job, job.resolve())
+    return {hash_json({k: v for k, v in view(config).items() if k not in ("seed", "category")})
+            for view in (result_relevant, settings_view)}
+
+
+def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[str], list[str]]:
+    """(problems, warnings) of the results files filed under a built-in profile's bare name
+    (`quick`, `cpu`, ...): a run whose settings hash is not what that profile resolves to today
+    means the profile changed after the run, and the row no longer says what `--profile NAME`
+    gives. The fix is to file such runs under the old profile's own name (as `quick-60it`).
+    Files of methods not installed here cannot be checked: a warning each."""
+    from ilad_bench.profiles import available_profiles
+
+    builtin = set(available_profiles())
+    problems, warnings = [], []
+    for path, data in files:
+        if data["profile"] not in builtin:
+            continue
+        expected: dict[tuple[str, int], set[str]] = {}
+        for e in data["runs"]:
+            key = (e["category"], int(e["seed"]))
+            try:
+                expected[key] = profile_settings_hashes(data["method"], data["profile"], *key)
+            except IladBenchError as err:
+                warnings.append(f"{_show(path)} not checked against profile {data['profile']!r}: {_one_line(err)}")
+                break
+            if e.get("settings_hash") not in expected[key]:
+                problems.append(
+                    f"{_show(path)}: its {e['category']} seed {e['seed']} run (revision "
+                    f"{str(((e.get('provenance') or {}).get('git') or {}).get('revision'))[:7]}) was made with other "
+                    f"settings than profile {data['profile']!r} resolves to today (settings hash "
+                    f"{str(e.get('settings_hash'))[:12]}, expected {sorted(expected[key])[0][:12]}): the profile changed "
+                    f"since. File the row under its old profile's name (rename the file and its \"profile\", e.g. "
+                    f"{data['profile']}-old), or restore the profile")
+    return problems, warnings
+
+
 def results_of(path: Path, data: dict[str, Any]) -> list[results_mod.Result]:
     """The runs of one validated results file as `Result`s (with the file's settings, so tables
     select them as they select run folders)."""
