@@ -35,7 +35,8 @@ GRADED = {"lifted": ("lifted_at_end", bool), "obj_to_goal_dist": ("goal_dist_at_
 POSITIONS = {"object_pose": "object_pos_at_end", "goal_pos": "goal_pos"}
 
 
-def _np(x: Any) -> np.ndarray:
+def to_numpy(x: Any) -> np.ndarray:
+    """`x` (a torch tensor on any device, an array or a scalar) as a numpy array."""
     if hasattr(x, "detach"):
         x = x.detach().cpu().numpy()
     return np.asarray(x)
@@ -70,19 +71,19 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
             for _ in range(horizon):
                 action = agent.act(obs, deterministic=True)
                 obs, reward, terminated, truncated, info = env.step(action)
-                success = _np(info["success"]).astype(bool).reshape(n_env)
-                fail = _np(info.get("fail", np.zeros(n_env, dtype=bool))).astype(bool).reshape(n_env)
-                ret += np.where(alive, _np(reward).astype(np.float64).reshape(n_env), 0.0)
+                success = to_numpy(info["success"]).astype(bool).reshape(n_env)
+                fail = to_numpy(info.get("fail", np.zeros(n_env, dtype=bool))).astype(bool).reshape(n_env)
+                ret += np.where(alive, to_numpy(reward).astype(np.float64).reshape(n_env), 0.0)
                 length += alive
                 once |= success & alive
                 at_end = np.where(alive, success, at_end)
                 for key in GRADED.keys() & info.keys():
-                    now = _np(info[key]).astype(np.float64).reshape(n_env)
+                    now = to_numpy(info[key]).astype(np.float64).reshape(n_env)
                     graded[key] = np.where(alive, now, graded.get(key, now))
                 for key in POSITIONS.keys() & info.keys():
-                    now = _np(info[key]).astype(np.float64).reshape(n_env, -1)[:, :3]
+                    now = to_numpy(info[key]).astype(np.float64).reshape(n_env, -1)[:, :3]
                     positions[key] = np.where(alive[:, None], now, positions.get(key, now))
-                done = _np(truncated).astype(bool).reshape(n_env) | (_np(terminated).astype(bool).reshape(n_env) & fail)
+                done = to_numpy(truncated).astype(bool).reshape(n_env) | (to_numpy(terminated).astype(bool).reshape(n_env) & fail)
                 alive &= ~done
                 if not alive.any():
                     break

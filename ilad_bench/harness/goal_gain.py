@@ -43,7 +43,7 @@ def central_gains(agent: Agent, obs: dict[str, Any], goal_columns: dict[int, lis
     the palm's motion along axis b)."""
     import torch
 
-    from ilad_bench.harness.evaluate import _np
+    from ilad_bench.harness.evaluate import to_numpy
 
     axes = sorted(goal_columns)
     width = int(obs["state"].shape[1])
@@ -60,7 +60,7 @@ def central_gains(agent: Agent, obs: dict[str, Any], goal_columns: dict[int, lis
             state[:, goal_columns[axis]] += sign * shift
             shifted["state"] = state
             a = agent.act(shifted, deterministic=True)
-            acts.append(_np(a).astype(np.float64))
+            acts.append(to_numpy(a).astype(np.float64))
         out[:, i, :] = (acts[0][:, axes] - acts[1][:, axes]) / (2.0 * shift)
     return out
 
