@@ -292,8 +292,8 @@ def load_all(root: Path | None = None) -> list[tuple[Path, dict[str, Any]]]:
     return out
 
 
-def profile_settings_hashes(method: str, profile: str, category: str, seed: int) -> set[str]:
-    """The settings hashes (`settings_hash`, by the current and the legacy rule) that a run of
+def profile_settings_hashes(method: str, profile: str, category: str, seed: int) -> tuple[str, str]:
+    """The settings hashes (`settings_hash` by the current rule, then by the legacy one) that a run of
     `method` under built-in `profile` as it resolves today, with no overrides, would have:
     its config.json built as `run` builds it (`harness.job.run_config`), without running."""
     import dataclasses
@@ -305,8 +305,9 @@ def profile_settings_hashes(method: str, profile: str, category: str, seed: int)
     scoped = for_method(load_profile(profile), spec.name, {f.name for f in dataclasses.fields(spec.config_cls)})
     job = Job(method=method, category=category, seed=seed, profile=scoped, out=str(Path.cwd()))
     config = run_config(job, job.resolve())
-    return {hash_json({k: v for k, v in view(config).items() if k not in ("seed", "category")})
-            for view in (result_relevant, settings_view)}
+    current, legacy = (hash_json({k: v for k, v in view(config).items() if k not in ("seed", "category")})
+                       for view in (result_relevant, settings_view))
+    return current, legacy
 
 
 def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[str], list[str]]:
@@ -322,20 +323,18 @@ def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[s
     for path, data in files:
         if data["profile"] not in builtin:
             continue
-        expected: dict[tuple[str, int], set[str]] = {}
         for e in data["runs"]:
-            key = (e["category"], int(e["seed"]))
             try:
-                expected[key] = profile_settings_hashes(data["method"], data["profile"], *key)
+                expected = profile_settings_hashes(data["method"], data["profile"], e["category"], int(e["seed"]))
             except IladBenchError as err:
                 warnings.append(f"{_show(path)} not checked against profile {data['profile']!r}: {_one_line(err)}")
                 break
-            if e.get("settings_hash") not in expected[key]:
+            if e.get("settings_hash") not in expected:
                 problems.append(
                     f"{_show(path)}: its {e['category']} seed {e['seed']} run (revision "
                     f"{str(((e.get('provenance') or {}).get('git') or {}).get('revision'))[:7]}) was made with other "
                     f"settings than profile {data['profile']!r} resolves to today (settings hash "
-                    f"{str(e.get('settings_hash'))[:12]}, expected {sorted(expected[key])[0][:12]}): the profile changed "
+                    f"{str(e.get('settings_hash'))[:12]}, expected {expected[0][:12]}): the profile changed "
                     f"since. File the row under its old profile's name (rename the file and its \"profile\", e.g. "
                     f"{data['profile']}-old), or restore the profile")
     return problems, warnings
