@@ -63,8 +63,8 @@ def make_jobs(cfg: RunConfig, command: str = "") -> list:
     work starts: methods, categories, seeds, the harness sections (`check_harness_sections`),
     overrides of methods the run does not include, and every method's resolved config
     (`build_config`: fields, types, the config's own `validate()`)."""
-    from ilad_bench.harness.job import Job, build_config, check_categories, resolve_method
-    from ilad_bench.profiles import check_harness_sections, check_method_overrides, check_shared_overrides, for_method, load_profile
+    from ilad_bench.harness.job import Job, build_config, check_categories, resolve_method, scoped_profile
+    from ilad_bench.profiles import check_harness_sections, check_method_overrides, check_shared_overrides, load_profile
 
     overrides = list(cfg.set)
     if cfg.demos is not None:
@@ -82,7 +82,7 @@ def make_jobs(cfg: RunConfig, command: str = "") -> list:
     scoped = {}
     for m, spec in specs.items():
         build_config(spec, prof)  # fail fast: unknown fields, wrong types, values the method cannot use
-        scoped[m] = for_method(prof, spec.name, fields[m])  # each job sees only its own method's settings
+        scoped[m] = scoped_profile(spec, prof)  # each job sees only its own method's settings
     out = cfg.out if cfg.out is not None else paths.runs_dir() / prof["profile"]
     # seed-major order: the first jobs of a sweep cover every method
     return [Job(method=m, category=c, seed=s, profile=scoped[m], out=str(Path(out).resolve()), command=command)

@@ -170,6 +170,14 @@ class Job:
         return f"{method}/{self.category}/seed{self.seed}"
 
 
+def scoped_profile(spec: MethodSpec, prof: dict[str, Any]) -> dict[str, Any]:
+    """Resolved profile `prof` as a job of `spec` sees it: only its own method's settings
+    (`profiles.for_method` over the fields of the method's config)."""
+    from ilad_bench.profiles import for_method
+
+    return for_method(prof, spec.name, {f.name for f in dataclasses.fields(spec.config_cls)})
+
+
 def build_config(spec: MethodSpec, prof: dict[str, Any]) -> Any:
     """The method's config from its defaults and `[method.<name>]`. A `num_demos` field is set
     from `demos.num` (`--demos N`), the one place the demo count is chosen. The config is then

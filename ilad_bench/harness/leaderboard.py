@@ -93,9 +93,14 @@ def settings_hash(run_dir: Path, legacy: bool = False) -> str:
         raise IladBenchError(_one_line(f"{_show(Path(run_dir) / 'config.json')} unreadable: {e}")) from e
 
     try:
-        view = settings_view(config) if legacy else result_relevant(config)
+        return config_settings_hash(config, legacy)
     except (KeyError, TypeError, AttributeError) as e:
         raise IladBenchError(f"{_show(Path(run_dir) / 'config.json')} lacks {e} (not a run folder of this suite?)") from e
+
+
+def config_settings_hash(config: dict[str, Any], legacy: bool = False) -> str:
+    """`settings_hash` of a run's config.json content `config` (same rules)."""
+    view = settings_view(config) if legacy else result_relevant(config)
     return hash_json({k: v for k, v in view.items() if k not in ("seed", "category")})
 
 
@@ -292,22 +297,18 @@ def load_all(root: Path | None = None) -> list[tuple[Path, dict[str, Any]]]:
     return out
 
 
-def profile_settings_hashes(method: str, profile: str, category: str, seed: int) -> tuple[str, str]:
+def profile_settings_hashes(method: str, profile: str) -> tuple[str, str]:
     """The settings hashes (`settings_hash` by the current rule, then by the legacy one) that a run of
-    `method` under built-in `profile` as it resolves today, with no overrides, would have:
-    its config.json built as `run` builds it (`harness.job.run_config`), without running."""
-    import dataclasses
-
-    from ilad_bench.harness.job import Job, resolve_method, run_config
-    from ilad_bench.profiles import for_method, load_profile
+    `method` under built-in `profile` as it resolves today, with no overrides, would have: its
+    config.json built as `run` builds it (`harness.job.run_config`), without running. The same
+    for every category and seed (the hashes leave them out)."""
+    from ilad_bench.harness.job import Job, resolve_method, run_config, scoped_profile
+    from ilad_bench.profiles import load_profile
 
     spec = resolve_method(method)
-    scoped = for_method(load_profile(profile), spec.name, {f.name for f in dataclasses.fields(spec.config_cls)})
-    job = Job(method=method, category=category, seed=seed, profile=scoped, out=str(Path.cwd()))
+    job = Job(method=method, category="", seed=0, profile=scoped_profile(spec, load_profile(profile)), out=str(Path.cwd()))
     config = run_config(job, job.resolve())
-    current, legacy = (hash_json({k: v for k, v in view(config).items() if k not in ("seed", "category")})
-                       for view in (result_relevant, settings_view))
-    return current, legacy
+    return config_settings_hash(config), config_settings_hash(config, legacy=True)
 
 
 def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[str], list[str]]:
@@ -323,12 +324,12 @@ def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[s
     for path, data in files:
         if data["profile"] not in builtin:
             continue
+        try:
+            expected = profile_settings_hashes(data["method"], data["profile"])
+        except IladBenchError as err:
+            warnings.append(f"{_show(path)} not checked against profile {data['profile']!r}: {_one_line(err)}")
+            continue
         for e in data["runs"]:
-            try:
-                expected = profile_settings_hashes(data["method"], data["profile"], e["category"], int(e["seed"]))
-            except IladBenchError as err:
-                warnings.append(f"{_show(path)} not checked against profile {data['profile']!r}: {_one_line(err)}")
-                break
             if e.get("settings_hash") not in expected:
                 problems.append(
                     f"{_show(path)}: its {e['category']} seed {e['seed']} run (revision "
