@@ -58,6 +58,35 @@ def test_resume_keeps_finished_attempts(smoke):
     assert all(r["status"] in ("ok", "failed") for r in log)
 
 
+def test_a_second_generation_of_one_dataset_waits_for_the_first(tmp_path):
+    """`generate` holds the dataset's lock: while another process (here: this test) holds it, a
+    generation of the same spec waits, and it goes on once the lock is released."""
+    import threading
+
+    from ilad_bench.demos.generate import DemoSpec, dataset_dir, generate
+    from ilad_bench.io import file_lock
+
+    spec = DemoSpec(CATEGORY, 1, profile="smoke")
+    errors: list[Exception] = []
+
+    def run() -> None:
+        try:
+            generate(spec, out=tmp_path, progress=False, max_attempts=0)  # no attempts: fails at once once it may run
+        except IladBenchError as e:
+            errors.append(e)
+
+    folder = dataset_dir(spec, tmp_path)
+    with file_lock(folder / ".generate.lock"):
+        t = threading.Thread(target=run)
+        t.start()
+        t.join(timeout=2.0)
+        assert t.is_alive() and not errors  # waiting for the lock:
+        assert not (folder / "config.json").exists() and not (folder / "parts").exists()  # nothing written yet
+    t.join(timeout=120)
+    assert (folder / "config.json").exists()
+    assert not t.is_alive() and len(errors) == 1 and "only 0 of 1 demos" in str(errors[0])
+
+
 def test_recorded_demo_replays_to_same_final_state(smoke):
     from ilad_bench.demos import load_dataset
     from ilad_bench.demos.sim import make_task_env
@@ -322,6 +351,43 @@ def test_spec_validation():
         DemoSpec(CATEGORY, 2, close_steps=-1)
     with pytest.raises(IladBenchError, match="squeeze"):
         DemoSpec(CATEGORY, 2, squeeze=2.0)
+    # the reach settings (lambda, an open pre-grasp, the palm-pose term): at their defaults the
+    # earlier key and name; set, each its own key and a name that says so
+    plain = DemoSpec(CATEGORY, 2, profile="smoke")
+    assert not set(plain.config()["spec"]) & {"lam", "reach_open", "base_weight"}
+    variants = [DemoSpec(CATEGORY, 2, profile="smoke", **kw) for kw in ({"lam": 100.0}, {"reach_open": 0.5}, {"base_weight": 10.0})]
+    assert [v.name for v in variants] == ["bottle-train-cem-lam100-2", "bottle-train-cem-open0.5-2", "bottle-train-cem-bw10-2"]
+    assert len({json.dumps(v.config(), sort_keys=True) for v in variants + [plain]}) == 4
+    both = DemoSpec(CATEGORY, 2, profile="smoke", lam=100.0, reach_open=0.5, base_weight=10.0)
+    assert both.name == "bottle-train-cem-bw10-lam100-open0.5-2"
+    for kw, match in (({"lam": -1.0}, "lam"), ({"reach_open": 3.0}, "reach-open"), ({"base_weight": -1.0}, "base-weight"),
+                      ({"reach_open": 0.5, "grasp_pose": False}, "no-grasp-pose"), ({"base_weight": 1.0, "planner": "rrt"}, "planner cem")):
+        with pytest.raises(IladBenchError, match=match):
+            DemoSpec(CATEGORY, 2, **kw)
+
+
+def test_pregrasp_keypoints_open_the_fingers_and_keep_the_palm():
+    """The open reach's target: with no opening the grasp's own keypoints (what `place_grasps`
+    gives); opened, the base keypoints (palm centre, proximal links on the abduction axes) stay
+    put and the fingertips move out."""
+    from ilad_bench.demos.cem import BASE_KEYPOINTS
+    from ilad_bench.demos.generate import pregrasp_keypoints
+    from ilad_bench.demos.hand_model import float_qpos_to_wrist, hand_model
+    from ilad_bench.tasks.agents import floating_allegro as fa
+
+    hand = hand_model()
+    lim = fa.joint_limits()
+    q = np.concatenate([[0.05, -0.02, -0.1, 0.3, -0.2, 0.5], lim[6:].mean(1)]).astype(np.float32)
+    root = torch.tensor([0.0, 0.0, 0.3])
+    wp, wr, fingers = float_qpos_to_wrist(torch.as_tensor(q)[None])
+    with torch.no_grad():
+        grasp_kp = hand.keypoints(hand.link_transforms(wp + root, wr, fingers))[0]
+    np.testing.assert_allclose(pregrasp_keypoints(hand, q, root, 0.0).numpy(), grasp_kp.numpy(), atol=1e-6)
+    opened = pregrasp_keypoints(hand, q, root, 0.5)
+    base = list(BASE_KEYPOINTS)
+    np.testing.assert_allclose(opened[base].numpy(), grasp_kp[base].numpy(), atol=1e-5)
+    tips = [4, 8, 12, 16]
+    assert float((opened[tips] - grasp_kp[tips]).norm(dim=-1).min()) > 0.01
 
 
 def test_cem_executing_the_elite_mean_changes_less_from_step_to_step():

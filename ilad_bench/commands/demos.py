@@ -54,6 +54,12 @@ class Generate:
     """Steps holding the closed grasp after the closing steps."""
     squeeze: float = 0.3
     """Finger flexion (rad) past the target grasp's that the closing steps aim at."""
+    lam: float = 10.0
+    """Weight lambda of the object-motion term of the CEM objective (the paper: 10)."""
+    reach_open: float = 0.0
+    """Plan the reach toward the target grasp with its flexion joints this much (rad) more open (a pre-grasp); the closing phase closes them (0: the paper's target)."""
+    base_weight: float = 0.0
+    """Weight of an extra CEM cost term on the palm's pose (the base keypoints; 0: the paper's objective)."""
 
 
 @dataclasses.dataclass
@@ -94,7 +100,7 @@ def run_generate(cfg: Generate) -> int:
     from ilad_bench.demos.generate import DemoSpec, generate
 
     spec = DemoSpec(cfg.category, cfg.num, cfg.planner, not cfg.no_grasp_pose, cfg.delta, cfg.profile, cfg.split, cfg.seed,
-                    tuple(cfg.objects), cfg.backend, cfg.execute, cfg.close_steps, cfg.hold_steps, cfg.squeeze)
+                    tuple(cfg.objects), cfg.backend, cfg.execute, cfg.close_steps, cfg.hold_steps, cfg.squeeze, cfg.lam, cfg.reach_open, cfg.base_weight)
     print(generate(spec, out=cfg.out, workers=cfg.workers, progress=True))
     return 0
 

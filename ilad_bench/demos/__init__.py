@@ -33,17 +33,22 @@ def ensure_demos(
     object_ids: Sequence[str] | None = None,
     backend: str = "physx_cpu",
     execute: str = "best",
+    lam: float = 10.0,
+    reach_open: float = 0.0,
+    base_weight: float = 0.0,
 ) -> Path:
     """Return the path of the dataset `{category}-{split}-{planner label}-{num}` (.h5), making it
     first if missing; an interrupted generation resumes where it stopped. `profile` is a demo
     profile of `ilad_bench.demos.generate.PROFILES` (smoke, quick, paper); `object_ids` picks the
     objects (default: the profile's first objects of the split); `backend` where the CEM candidates
     are simulated (physx_cpu, or physx_cuda: batched on the GPU); `execute` what CEM-MPC executes
-    ("best": the lowest-cost sample, "mean": the refit elite mean; see `ilad_bench.demos.cem`)."""
+    ("best": the lowest-cost sample, "mean": the refit elite mean; see `ilad_bench.demos.cem`);
+    `lam`, `reach_open` and `base_weight` the reach's objective (`generate.DemoSpec`)."""
     from ilad_bench.demos.generate import DemoSpec, generate
 
     spec = DemoSpec(category, int(num), planner, bool(grasp_pose), float(delta), profile, split, int(seed),
-                    tuple(object_ids or ()), backend, execute)
+                    tuple(object_ids or ()), backend, execute, lam=float(lam), reach_open=float(reach_open),
+                    base_weight=float(base_weight))
     return generate(spec, out=out, workers=workers, progress=progress)
 
 

@@ -38,6 +38,10 @@ from ilad_bench.errors import unknown_choice
 
 #: The object-motion weight lambda of the paper's objective.
 LAMBDA = 10.0
+#: Keypoints fixed to the hand's base (`KEYPOINT_LINKS` order): the palm centre and the proximal
+#: links of the index, middle and ring fingers (their origins lie on the abduction axes). Four
+#: non-collinear points: together they pin the palm's position and orientation.
+BASE_KEYPOINTS = (0, 5, 9, 13)
 #: What CEM-MPC executes each step (see the module docstring).
 EXECUTE = ("best", "mean")
 
@@ -86,11 +90,19 @@ class RolloutSim(Protocol):
 CostFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
-def grasp_cost(target_keypoints: torch.Tensor, p1: torch.Tensor, lam: float = LAMBDA) -> CostFn:
-    """The paper's objective ||j_K - j^h||^2 + lam ||p_K - p_1||^2 (sum over keypoints)."""
+def grasp_cost(target_keypoints: torch.Tensor, p1: torch.Tensor, lam: float = LAMBDA,
+               base_weight: float = 0.0) -> CostFn:
+    """The paper's objective ||j_K - j^h||^2 + lam ||p_K - p_1||^2 (sum over keypoints), plus,
+    with `base_weight` w > 0 (not the paper's), w times the same squared distance over the base
+    keypoints only (`BASE_KEYPOINTS`): a term on the palm's pose, so that the reach arrives at the
+    grasp's orientation rather than at any hand pose whose 17 points fit (docs/demos.md)."""
+    base = list(BASE_KEYPOINTS)
 
     def cost(kp: torch.Tensor, obj: torch.Tensor) -> torch.Tensor:
-        return ((kp - target_keypoints) ** 2).sum((-1, -2)) + lam * ((obj - p1) ** 2).sum(-1)
+        c = ((kp - target_keypoints) ** 2).sum((-1, -2)) + lam * ((obj - p1) ** 2).sum(-1)
+        if base_weight:
+            c = c + base_weight * ((kp[..., base, :] - target_keypoints[base]) ** 2).sum((-1, -2))
+        return c
 
     return cost
 

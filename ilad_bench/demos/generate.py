@@ -29,14 +29,14 @@ import numpy as np
 import torch
 
 from ilad_bench import paths
-from ilad_bench.demos.cem import EXECUTE, CEMConfig, CEMPlanner, grasp_cost, palm_cost
+from ilad_bench.demos.cem import EXECUTE, LAMBDA, CEMConfig, CEMPlanner, grasp_cost, palm_cost
 from ilad_bench.demos.defaults import PAPER_DELTA
 from ilad_bench.demos.rrt import RRTConfig, rrt_plan, track_action
 from ilad_bench.demos.sim import CONTROL_MODE
 from ilad_bench.demos.synthesis import SynthesisConfig
 from ilad_bench.demos.validate import ValidationConfig
 from ilad_bench.errors import IladBenchError, unknown_choice
-from ilad_bench.io import hash_json, without_new_defaults
+from ilad_bench.io import file_lock, hash_json, without_new_defaults
 from ilad_bench.numerics import kernel_key
 
 PLANNERS = ("cem", "rrt")
@@ -120,6 +120,15 @@ class DemoSpec:
     squeeze: float = 0.3
     """How far (rad) past the target grasp's flexion the finger targets of the closing phase lie
     (abduction and thumb rotation not); the v2 lead limit bounds the pressing."""
+    lam: float = LAMBDA
+    """Weight lambda of the object-motion term of the CEM objective (the paper: 10)."""
+    reach_open: float = 0.0
+    """Plan the reach toward the target grasp with its flexion joints this much (rad) more open
+    (within the joint limits): a pre-grasp whose fingers do not sweep into the object; the
+    closing phase then closes them onto the grasp (0: the paper's target, the grasp itself)."""
+    base_weight: float = 0.0
+    """Weight of an extra cost term on the base keypoints (palm pose) in the reach (0: the paper's
+    objective); delta then bounds the sum of both terms. See `cem.grasp_cost`."""
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -137,6 +146,16 @@ class DemoSpec:
         for key in ("close_steps", "hold_steps"):
             if int(getattr(self, key)) < 0:
                 raise IladBenchError(f"--{key.replace('_', '-')} must be 0 or more (got {getattr(self, key)})")
+        if not self.base_weight >= 0:
+            raise IladBenchError(f"--base-weight must be 0 or more (got {self.base_weight})")
+        if not self.lam >= 0:
+            raise IladBenchError(f"--lam must be 0 or more (got {self.lam})")
+        if not 0 <= self.reach_open <= 2.0:
+            raise IladBenchError(f"--reach-open must lie in [0, 2] rad (got {self.reach_open})")
+        if self.reach_open and not self.grasp_pose:
+            raise IladBenchError("--reach-open opens the target grasp's fingers; it cannot be combined with --no-grasp-pose")
+        if self.base_weight and not (self.grasp_pose and self.planner == "cem"):
+            raise IladBenchError("--base-weight weights the CEM grasp objective; use it with --planner cem and grasp poses")
         if not 0 <= self.squeeze <= 1.0:
             raise IladBenchError(f"--squeeze must lie in [0, 1] rad (got {self.squeeze})")
         get_profile(self.profile)
@@ -155,6 +174,9 @@ class DemoSpec:
         """Planner label of the name: cem, cem-nograsp, cem-d0.1, rrt, ..."""
         s = self.planner + ("" if self.grasp_pose else "-nograsp")
         s += "" if self.execute == "best" or self.planner != "cem" else f"-{self.execute}"
+        s += "" if not self.base_weight else f"-bw{self.base_weight:g}"
+        s += "" if math.isclose(self.lam, LAMBDA) else f"-lam{self.lam:g}"
+        s += "" if not self.reach_open else f"-open{self.reach_open:g}"
         return s + ("" if math.isclose(self.delta, PAPER_DELTA) else f"-d{self.delta:g}")
 
     @property
@@ -174,7 +196,7 @@ class DemoSpec:
         # recorded under one mean something else under the other. v1 keys stay as they were.
         if INTERFACE_VERSION[CONTROL_MODE] != 1:
             physics["interface"] = interface_key(CONTROL_MODE)
-        spec = without_new_defaults(dataclasses.asdict(self), {"backend": "physx_cpu", "execute": "best"})
+        spec = without_new_defaults(dataclasses.asdict(self), {"backend": "physx_cpu", "execute": "best", "base_weight": 0.0, "reach_open": 0.0, "lam": LAMBDA})
         if not self.closes:  # no closing phase: the key of the datasets made before it existed
             for key in CLOSING_KEYS:
                 del spec[key]
@@ -206,7 +228,8 @@ class DemoSpec:
 
 def closing_targets(target_q: np.ndarray, squeeze: float) -> tuple[np.ndarray | None, np.ndarray]:
     """Base (6,) and finger (16,) joint targets of the closing phase: the target grasp's base
-    joints and its finger joints with `squeeze` rad more flexion (within the joint limits); for
+    joints and its finger joints with `squeeze` rad more flexion (within the joint limits; a
+    negative `squeeze` opens them: the pre-grasp of `DemoSpec.reach_open`); for
     no target grasp (NaN, the "w/o grasp poses" ablation) no base target (held) and the
     scripted grasp's `CLOSED_FINGERS`, which lie past the contact too."""
     from ilad_bench.demos.validate import _flex_mask  # the joints the grasp validation squeezes too
@@ -218,6 +241,19 @@ def closing_targets(target_q: np.ndarray, squeeze: float) -> tuple[np.ndarray | 
     lim = fa.joint_limits()[6:]
     fingers = np.clip(target_q[6:] + squeeze * _flex_mask(), lim[:, 0], lim[:, 1])
     return target_q[:6].astype(np.float32), fingers.astype(np.float32)
+
+
+def pregrasp_keypoints(hand: Any, target_q: np.ndarray, root: torch.Tensor, opening: float) -> torch.Tensor:
+    """(17, 3) world keypoints of the hand model `hand` at the joints `target_q` (22, relative to
+    the agent root at world position `root`) with the flexion joints `opening` rad more open
+    (`closing_targets` with -opening): the reach target of `DemoSpec.reach_open`."""
+    from ilad_bench.demos.hand_model import float_qpos_to_wrist
+
+    q = torch.as_tensor(target_q, dtype=torch.float32).clone()
+    q[6:] = torch.as_tensor(closing_targets(np.asarray(target_q), -opening)[1])
+    wp, wr, fingers = float_qpos_to_wrist(q[None])
+    with torch.no_grad():
+        return hand.keypoints(hand.link_transforms(wp + root, wr, fingers))[0]
 
 
 def nearest_base_target(target: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
@@ -317,7 +353,7 @@ class DemoWorker:
             rollout_sims.require_physx_gpu()  # before the first CPU scene of the process
         self.spec = spec
         self.profile = get_profile(spec.profile)
-        self.cem_cfg = dataclasses.replace(self.profile.cem, delta=spec.delta, execute=spec.execute)
+        self.cem_cfg = dataclasses.replace(self.profile.cem, delta=spec.delta, execute=spec.execute, lam=spec.lam)
         self.ids = spec.object_ids()
         self.rollout = rollout
         self.plan_env = None
@@ -481,7 +517,13 @@ class DemoWorker:
         if len(feasible) == 0:
             return f"unreachable: none of the {len(g)} grasps of {asset.object_id} clears the table in this pose"
         grasp_index = int(rng.choice(feasible))
-        return q22[grasp_index].numpy().astype(np.float32), grasp_index, grasp_cost(kp[grasp_index], p1, self.cem_cfg.lam), obs, p1
+        target_q = q22[grasp_index].numpy().astype(np.float32)
+        if self.spec.reach_open:
+            root = u.agent.robot.pose.raw_pose[0, :3].cpu().float()
+            target_kp = pregrasp_keypoints(self.hand, target_q, root, self.spec.reach_open)
+        else:
+            target_kp = kp[grasp_index]
+        return target_q, grasp_index, grasp_cost(target_kp, p1, self.cem_cfg.lam, self.spec.base_weight), obs, p1
 
     def _cost_now(self, cost: Callable) -> float:
         """The planning cost of the current state (keypoints and object position)."""
@@ -528,10 +570,20 @@ class DemoWorker:
 
     def _close(self, ep: "_Recording", target_q: np.ndarray) -> None:
         """The demo's end (issue 11 C): the base to the target grasp's wrist, the fingers closed
-        past it (`spec.squeeze`) over `close_steps`, then held for `hold_steps`."""
+        past it (`spec.squeeze`) over `close_steps`, then held for `hold_steps`. After an open
+        reach (`spec.reach_open`) the first half of the closing steps aligns the base with the
+        fingers kept at the opened grasp, the second half closes them on a linear ramp of targets
+        (as the oracle's `close_ramp`: a target that jumps slams the fingers into a lying object
+        and rolls it), the base at the grasp."""
         base, fingers = closing_targets(target_q, self.spec.squeeze)
+        align = self.spec.close_steps // 2 if self.spec.reach_open else 0
+        opened = closing_targets(target_q, -self.spec.reach_open)[1]
         for t in range(self.spec.close_steps + self.spec.hold_steps):
-            if len(ep.actions) >= self.max_episode_steps or self._close_step(ep.execute, base if t < self.spec.close_steps else None, fingers):
+            f = fingers
+            if align:  # open reach: aligned with the fingers open, then closed on a linear ramp (no slam)
+                frac = min(1.0, max(0.0, (t - align + 1) / max(1, self.spec.close_steps - align)))
+                f = opened + frac * (fingers - opened)
+            if len(ep.actions) >= self.max_episode_steps or self._close_step(ep.execute, base if t < self.spec.close_steps else None, f):
                 break
 
     def _close_step(self, execute: Callable[[np.ndarray], bool], base: np.ndarray | None, fingers: np.ndarray) -> bool:
@@ -657,9 +709,9 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
     candidate simulator (`CPU_ROLLOUTS`; "step-action" only to time the reference). With
     `workers` > 1 the attempts run in spawn processes (`procs.imap_unordered`); one whose
     process dies (kill -9, out of memory, a crash in the simulator) raises IladBenchError naming
-    it once the attempts beside it have finished: it is not logged, so running again redoes it."""
-    from ilad_bench.demos.dataset import is_intact, merge_parts, part_readable
-    from ilad_bench.io import atomic_write_json
+    it once the attempts beside it have finished: it is not logged, so running again redoes it.
+    Two processes on one dataset do not both work: the second waits for the first."""
+    from ilad_bench.demos.dataset import is_intact
 
     folder = dataset_dir(spec, out)
     final = folder / f"{spec.name}.h5"
@@ -669,6 +721,21 @@ def generate(spec: DemoSpec, out: str | Path | None = None, workers: int = 1, pr
         from ilad_bench.demos.sim import require_physx_gpu
 
         require_physx_gpu()
+    # One process makes a dataset at a time: a second `demos generate` or job on the same key
+    # waits here, then finds it made (or resumes what the first left); without the lock both
+    # ran every attempt and appended to one log.
+    with file_lock(folder / ".generate.lock"):
+        return _generate(spec, folder, final, workers, progress, max_attempts, rollout)
+
+
+def _generate(spec: DemoSpec, folder: Path, final: Path, workers: int, progress: bool, max_attempts: int | None,
+              rollout: str) -> Path:
+    """`generate` under the dataset's lock."""
+    from ilad_bench.demos.dataset import is_intact, merge_parts, part_readable
+    from ilad_bench.io import atomic_write_json
+
+    if is_intact(final):  # made by the process that held the lock before
+        return final
     parts = folder / "parts"
     parts.mkdir(parents=True, exist_ok=True)
     atomic_write_json(folder / "config.json", spec.config())

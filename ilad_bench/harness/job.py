@@ -335,12 +335,13 @@ def demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, 
     from ilad_bench.demos import ensure_demos
 
     d = prof["demos"]
-    execute = str(d.get("execute", NEW_DEFAULTS["demos"]["execute"]))  # profiles of earlier runs lack it
-    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{execute}-{hash_json(train_ids)[:8]}"
+    new = {k: d.get(k, default) for k, default in NEW_DEFAULTS["demos"].items()}  # profiles of earlier runs lack them
+    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{hash_json(new)[:8]}-{hash_json(train_ids)[:8]}"
     with file_lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
         return Path(
             ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
-                         delta=float(d["delta"]), profile=d["profile"], execute=execute,
+                         delta=float(d["delta"]), profile=d["profile"], execute=str(new["execute"]), lam=float(new["lam"]),
+                         reach_open=float(new["reach_open"]), base_weight=float(new["base_weight"]),
                          workers=int(d["workers"]) if workers is None else workers, object_ids=train_ids)
         )
 
