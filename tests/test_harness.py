@@ -100,6 +100,13 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
         from ilad_bench.harness.job import _run_job
 
         _run_job(run_cmd.make_jobs(run_cmd.tyro.cli(run_cmd.RunConfig, args=_run_args(tmp_path, "method.toy.iterations=5")))[0])
+    # ... and the refusal is reported, not recorded in the other run's folder
+    from ilad_bench.harness.job import run_job
+
+    log_before = (rd / "log.txt").read_bytes()
+    res = run_job(run_cmd.make_jobs(run_cmd.tyro.cli(run_cmd.RunConfig, args=_run_args(tmp_path, "method.toy.iterations=5")))[0])
+    assert res["status"] == "failed" and "different configuration" in res["error"] and "log" not in res
+    assert not (rd / "failed.json").exists() and (rd / "log.txt").read_bytes() == log_before
 
 
 def test_checkpoint_store_skips_damaged_newest_and_restores_rng(tmp_path: Path) -> None:

@@ -429,6 +429,12 @@ def _rehash(config: dict[str, Any]) -> str | None:
 FAILED_FILE = "failed.json"
 
 
+class RunFolderRefused(IladBenchError):
+    """A job refused its run folder (in use by another `run`, holding another configuration's
+    run, or with no readable config.json): the folder is not this job's, so its failure is
+    reported but not recorded there (no failed.json, nothing appended to log.txt)."""
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Run one job to completion (or skip it when done); return a summary dict with `status`
     ("done", "skipped" or "failed"), `run_dir` and, when finished, `success_at_end`. A failure
@@ -439,6 +445,8 @@ def run_job(job: Job) -> dict[str, Any]:
         resolved = job.resolve()
         run_dir = resolved[3]
         return _run_job(job, resolved)
+    except RunFolderRefused as e:
+        return _failed(job, None, failure_line(e), traceback.format_exc())
     except Exception as e:  # noqa: BLE001 - a failed job must not stop the sweep
         return _failed(job, run_dir, failure_line(e), traceback.format_exc())
 
@@ -502,7 +510,7 @@ def _run_job(job: Job, resolved: tuple[MethodSpec, Any, str, Path] | None = None
     try:
         lock.acquire(timeout=0)
     except Timeout:
-        raise IladBenchError(f"{run_dir} is in use by another `ilad-bench run` (lock {lock.lock_file}); "
+        raise RunFolderRefused(f"{run_dir} is in use by another `ilad-bench run` (lock {lock.lock_file}); "
                              "wait for it to finish, or use another --out") from None
     try:
         return _run_job_locked(job, resolved)
@@ -520,7 +528,7 @@ def _unreadable_config(run_dir: Path, config: dict[str, Any], config_hash: str) 
     if isinstance(res, dict) and res.get("config_hash") == config_hash:
         atomic_write_json(run_dir / "config.json", {**config, "config_hash": config_hash})
         return
-    raise IladBenchError(f"{run_dir / 'config.json'} is unreadable or missing, so nothing says which configuration this folder's "
+    raise RunFolderRefused(f"{run_dir / 'config.json'} is unreadable or missing, so nothing says which configuration this folder's "
                          "run has; delete the folder to restart it, or use another --out")
 
 
@@ -574,7 +582,7 @@ def _check_folder(run_dir: Path, config: dict[str, Any]) -> tuple[str, dict[str,
             old = {"config_hash": config_hash}
         # re-hashed from its content: folders written before a hash change are still recognized
         if config_hash not in (old.get("config_hash"), _rehash(old)):
-            raise IladBenchError(
+            raise RunFolderRefused(
                 f"{run_dir} holds a run with a different configuration; use another --out, or delete the folder to restart it"
             )
         known_hashes.add(old.get("config_hash"))
@@ -584,7 +592,7 @@ def _check_folder(run_dir: Path, config: dict[str, Any]) -> tuple[str, dict[str,
         return config_hash, None
     res = read_json(run_dir / RESULT_FILE)
     if res.get("config_hash") not in known_hashes:
-        raise IladBenchError(f"{run_dir / RESULT_FILE} was made with another configuration than its config.json says; "
+        raise RunFolderRefused(f"{run_dir / RESULT_FILE} was made with another configuration than its config.json says; "
                              "delete the folder to restart it")
     return config_hash, res
 
