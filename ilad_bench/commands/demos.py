@@ -12,6 +12,7 @@ import numpy as np
 import tyro
 
 from ilad_bench.cli import run_subcommand
+from ilad_bench.demos.defaults import PAPER_LAMBDA
 from ilad_bench.errors import IladBenchError
 
 
@@ -54,7 +55,7 @@ class Generate:
     """Steps holding the closed grasp after the closing steps."""
     squeeze: float = 0.3
     """Finger flexion (rad) past the target grasp's that the closing steps aim at."""
-    lam: float = 10.0
+    lam: float = PAPER_LAMBDA
     """Weight lambda of the object-motion term of the CEM objective (the paper: 10)."""
     reach_open: float = 0.0
     """Plan the reach toward the target grasp with its flexion joints this much (rad) more open (a pre-grasp); the closing phase closes them (0: the paper's target)."""

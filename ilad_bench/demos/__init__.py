@@ -16,6 +16,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
+from ilad_bench.demos.defaults import PAPER_LAMBDA
+
 
 def ensure_demos(
     category: str,
@@ -33,7 +35,7 @@ def ensure_demos(
     object_ids: Sequence[str] | None = None,
     backend: str = "physx_cpu",
     execute: str = "best",
-    lam: float = 10.0,
+    lam: float = PAPER_LAMBDA,
     reach_open: float = 0.0,
     base_weight: float = 0.0,
 ) -> Path:

@@ -33,11 +33,11 @@ from typing import Callable, Protocol
 import numpy as np
 import torch
 
-from ilad_bench.demos.defaults import PAPER_DELTA
+from ilad_bench.demos.defaults import PAPER_DELTA, PAPER_LAMBDA
 from ilad_bench.errors import unknown_choice
 
 #: The object-motion weight lambda of the paper's objective.
-LAMBDA = 10.0
+LAMBDA = PAPER_LAMBDA
 #: Keypoints fixed to the hand's base (`KEYPOINT_LINKS` order): the palm centre and the proximal
 #: links of the index, middle and ring fingers (their origins lie on the abduction axes). Four
 #: non-collinear points: together they pin the palm's position and orientation.

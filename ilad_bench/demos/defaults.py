@@ -9,3 +9,5 @@ PAPER_NUM_DEMOS = 100
 LARGE_NUM_DEMOS = 1000
 #: CEM-MPC's stopping threshold delta (Tab. 3 ablates 0.1).
 PAPER_DELTA = 0.06
+#: The weight lambda of the object-motion term of CEM-MPC's objective.
+PAPER_LAMBDA = 10.0
