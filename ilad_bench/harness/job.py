@@ -336,14 +336,13 @@ def demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, 
 
     d = prof["demos"]
     new = {k: d.get(k, default) for k, default in NEW_DEFAULTS["demos"].items()}  # profiles of earlier runs lack them
-    key = f"{category}-{d['planner']}-{d['num']}-{int(d['grasp_pose'])}-{d['delta']}-{d['profile']}-{hash_json(new)[:8]}-{hash_json(train_ids)[:8]}"
-    with file_lock(paths.demos_dir() / ".locks" / f"{key}.lock"):
-        return Path(
-            ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
-                         delta=float(d["delta"]), profile=d["profile"], execute=str(new["execute"]), lam=float(new["lam"]),
-                         reach_open=float(new["reach_open"]), base_weight=float(new["base_weight"]),
-                         workers=int(d["workers"]) if workers is None else workers, object_ids=train_ids)
-        )
+    # parallel jobs on one dataset: `demos.generate` holds the dataset's own lock
+    return Path(
+        ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
+                     delta=float(d["delta"]), profile=d["profile"], execute=str(new["execute"]), lam=float(new["lam"]),
+                     reach_open=float(new["reach_open"]), base_weight=float(new["base_weight"]),
+                     workers=int(d["workers"]) if workers is None else workers, object_ids=train_ids)
+    )
 
 
 def _check_same_demos(run_dir: Path, demos_id: dict[str, Any]) -> None:
