@@ -247,13 +247,10 @@ def pregrasp_keypoints(hand: Any, target_q: np.ndarray, root: torch.Tensor, open
     """(17, 3) world keypoints of the hand model `hand` at the joints `target_q` (22, relative to
     the agent root at world position `root`) with the flexion joints `opening` rad more open
     (`closing_targets` with -opening): the reach target of `DemoSpec.reach_open`."""
-    from ilad_bench.demos.hand_model import float_qpos_to_wrist
-
     q = torch.as_tensor(target_q, dtype=torch.float32).clone()
     q[6:] = torch.as_tensor(closing_targets(np.asarray(target_q), -opening)[1])
-    wp, wr, fingers = float_qpos_to_wrist(q[None])
     with torch.no_grad():
-        return hand.keypoints(hand.link_transforms(wp + root, wr, fingers))[0]
+        return hand.keypoints(hand.joint_transforms(q[None], root))[0]
 
 
 def nearest_base_target(target: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
@@ -603,7 +600,6 @@ class DemoWorker:
         from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
 
         from ilad_bench.demos.energy import object_sdf
-        from ilad_bench.demos.hand_model import float_qpos_to_wrist
 
         u = self.env.unwrapped
         sdf = object_sdf(asset.visual_mesh)
@@ -612,16 +608,14 @@ class DemoWorker:
         root = u.agent.robot.pose.raw_pose[0, :3].cpu().float()
         start = u.agent.robot.get_qpos()[0].cpu().numpy()
         with torch.no_grad():
-            wp, wr, q = float_qpos_to_wrist(torch.as_tensor(target_q)[None])
-            tf = self.hand.link_transforms(wp + root, wr, q)
+            tf = self.hand.joint_transforms(torch.as_tensor(target_q)[None], root)
             pts = (self.hand.surface_points(tf)[0] - p_obj) @ r_obj
             goal_pen = float(torch.relu(-sdf.query(pts)[0]).max())
         tol = max(0.005, goal_pen + 0.002)
 
         def in_collision(x: np.ndarray) -> bool:
             with torch.no_grad():
-                wp, wr, q = float_qpos_to_wrist(torch.as_tensor(x, dtype=torch.float32)[None])
-                tf = self.hand.link_transforms(wp + root, wr, q)
+                tf = self.hand.joint_transforms(torch.as_tensor(x, dtype=torch.float32)[None], root)
                 pw = self.hand.surface_points(tf)[0]
                 if float(pw[:, 2].min()) < 0.0:
                     return True

@@ -261,6 +261,12 @@ class HandModel:
         base[:, 3, 3] = 1.0
         return base[:, None] @ local
 
+    def joint_transforms(self, qpos22: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+        """`link_transforms` of the agent's 22-D joints `qpos22` (B, 22; relative to the agent root
+        at world position `root`): `float_qpos_to_wrist`, then the root added."""
+        wrist_pos, wrist_rot, qpos = float_qpos_to_wrist(qpos22)
+        return self.link_transforms(wrist_pos + root, wrist_rot, qpos)
+
     @staticmethod
     def _apply(tf: torch.Tensor, link: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
         t = tf[:, link]  # (B, P, 4, 4)
