@@ -185,3 +185,26 @@ def test_list_fields_are_checked_against_their_annotations() -> None:
         build('method.p.names=["x", 3]')
     with pytest.raises(IladBenchError, match=r"method\.p\.widths=\[4, True\]: expected a list of int .*element 2 is True"):
         build("method.p.widths=[4, true]")
+
+
+def test_a_variant_without_out_gets_a_run_root_of_its_own(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without --out, overrides that change a result but not the row label (`demos.lam=100`) put a
+    job under runs/<profile>-custom-<hash> (never into the profile's own folders, where it would
+    be refused); how a job runs and what the label shows keep runs/<profile>; the hash ignores
+    the order of the overrides; in a sweep, another method's override leaves a job where it was."""
+    monkeypatch.setenv("ILAD_BENCH_RUNS", str(tmp_path))
+
+    def outs(*settings: str, methods: tuple[str, ...] = ("ilad", "rl")) -> dict[str, str]:
+        args = ["--method", *methods, "--category", "bottle", "--seeds", "1", "--profile", "quick", "--no-table"]
+        jobs = run_cmd.make_jobs(run_cmd.tyro.cli(run_cmd.RunConfig, args=args + (["--set", *settings] if settings else [])))
+        return {j.method: Path(j.out).relative_to(tmp_path).as_posix() for j in jobs}
+
+    assert outs() == {"ilad": "quick", "rl": "quick"}
+    assert outs("harness.cores_per_job=1", "method.ilad.lambda0_prime=0") == {"ilad": "quick", "rl": "quick"}
+    variant = outs("demos.lam=100", "harness.eval_trials=20")
+    assert re.fullmatch(r"quick-custom-[0-9a-f]{8}", variant["ilad"]) and variant["rl"] == variant["ilad"]  # as the labels
+    assert outs("harness.eval_trials=20", "demos.lam=100") == variant
+    assert outs("demos.lam=100", "harness.eval_trials=30")["ilad"] != variant["ilad"]
+    only_ilad = outs("method.ilad.iterations=5")
+    assert only_ilad["rl"] == "quick" and only_ilad["ilad"].startswith("quick-custom-")
+    assert not any(tmp_path.iterdir())  # nothing written: jobs are only planned

@@ -6,7 +6,7 @@ import dataclasses
 import shlex
 import sys
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import tyro
 
@@ -33,8 +33,8 @@ class RunConfig:
     """Explicit seeds (instead of --seeds)."""
     profile: str = "quick"
     """Profile: smoke (whole pipeline in about a minute), quick (the fast look: about an hour per
-    category on 2 cores), cpu (quick with 10x the training: about 2.5-3 h per job on one core),
-    paper (the paper's settings), or a path to a .toml file."""
+    category on 2 cores), cpu (quick with 4x the training episodes: about 1.1-1.3 h per job, two
+    jobs at a time on 2 cores), paper (the paper's settings), or a path to a .toml file."""
     demos: int | None = None
     """Demonstrations per category (100, or 1000 = "large"); same as --set demos.num=N."""
     set: tuple[str, ...] = ()
@@ -47,7 +47,9 @@ class RunConfig:
     ray_address: str | None = None
     """Ray cluster address ("auto" after `ray start`, or "ray://host:10001"); default: a local instance."""
     out: Path | None = None
-    """Root of the run folders (default: $ILAD_BENCH_RUNS/<profile>, i.e. runs/<profile>)."""
+    """Root of the run folders (default: $ILAD_BENCH_RUNS/<profile>, i.e. runs/<profile>; with
+    --set overrides that can change a result and that the row label does not show,
+    runs/<profile>-custom-<hash>, see `default_out`)."""
     table: bool = True
     """Print the main table of everything finished under --out at the end."""
     verbose: bool = False
@@ -79,14 +81,30 @@ def make_jobs(cfg: RunConfig, command: str = "") -> list:
     check_method_overrides(prof, list(dict.fromkeys(spec.name for spec in specs.values())))
     fields = {m: {f.name for f in dataclasses.fields(spec.config_cls)} for m, spec in specs.items()}
     check_shared_overrides(prof, set().union(*fields.values()))
-    scoped = {}
+    scoped, outs = {}, {}
     for m, spec in specs.items():
         build_config(spec, prof)  # fail fast: unknown fields, wrong types, values the method cannot use
         scoped[m] = scoped_profile(spec, prof)  # each job sees only its own method's settings
-    out = cfg.out if cfg.out is not None else paths.runs_dir() / prof["profile"]
+        outs[m] = cfg.out if cfg.out is not None else default_out(spec, scoped[m])
     # seed-major order: the first jobs of a sweep cover every method
-    return [Job(method=m, category=c, seed=s, profile=scoped[m], out=str(Path(out).resolve()), command=command)
+    return [Job(method=m, category=c, seed=s, profile=scoped[m], out=str(Path(outs[m]).resolve()), command=command)
             for s in seeds for c in cats for m in cfg.method]
+
+
+def default_out(spec: Any, prof: dict[str, Any]) -> Path:
+    """Where a job's run folders go without --out: runs/<profile>, or, for a variant of the
+    profile that its row label does not show (`--set demos.lam=100`: overrides that can change
+    the result, `harness.job.unlabelled_overrides`), runs/<profile>-custom-<8 hex digits of a
+    hash of those overrides, sorted>, so a variant never lands in the profile's own folders (where
+    it would be refused: "holds a run with a different configuration"). Overrides of how a job
+    runs (`harness.cores_per_job=1`) and those the label shows (`method.ilad.lambda0_prime=0`,
+    "lambda0'=0") keep the profile's folder."""
+    from ilad_bench.harness.job import build_config, unlabelled_overrides, variant_label
+    from ilad_bench.io import hash_json
+
+    custom = unlabelled_overrides(spec, prof, variant_label(spec, build_config(spec, prof), prof))
+    name = str(prof["profile"]) + (f"-custom-{hash_json(sorted(custom))[:8]}" if custom else "")
+    return paths.runs_dir() / name
 
 
 def main(argv: list[str]) -> int:
@@ -103,8 +121,9 @@ def _sweep(argv: list[str]) -> int:
     cfg = tyro.cli(RunConfig, args=merge_repeated(argv, MULTI_VALUE_FLAGS), prog="ilad-bench run")
     command = shlex.join(["ilad-bench", "run", *argv])
     jobs = make_jobs(cfg, command)
+    outs = list(dict.fromkeys(j.out for j in jobs))
     print(f"{len(jobs)} job(s): {', '.join(cfg.method)} x {len({j.category for j in jobs})} categories x "
-          f"{len({j.seed for j in jobs})} seeds, profile {jobs[0].profile['profile']}, out {jobs[0].out}", file=sys.stderr)
+          f"{len({j.seed for j in jobs})} seeds, profile {jobs[0].profile['profile']}, out {' '.join(outs)}", file=sys.stderr)
     if cfg.executor == "local":
         from ilad_bench.harness.executors import default_workers
         from ilad_bench.harness.job import prepare_shared
@@ -120,10 +139,10 @@ def _sweep(argv: list[str]) -> int:
     if failed and not cfg.verbose:
         print("(add --verbose for the tracebacks)", file=sys.stderr)
     if not failed:
-        print(f"all {len(results)} job(s) finished; tables: ilad-bench table --runs {jobs[0].out}", file=sys.stderr)
+        print(f"all {len(results)} job(s) finished; tables: ilad-bench table --runs {outs[0] if len(outs) == 1 else paths.runs_dir()}", file=sys.stderr)
     if cfg.table:
         from ilad_bench.harness import results as results_mod, tables
 
-        found, _ = results_mod.collect(Path(jobs[0].out))
+        found = [r for out in outs for r in results_mod.collect(Path(out))[0]]
         sys.stdout.write(tables.render(tables.build(found, reps=1000), "markdown"))
     return 1 if failed else 0
