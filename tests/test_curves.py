@@ -89,3 +89,27 @@ def test_demo_term_diagnostics_are_curves_of_their_columns(tmp_path: Path) -> No
     s = curves.summarize(neg.curves, curves.curve_metric("demo-advantage-negative").normalize)
     np.testing.assert_allclose(s[("ILAD", "bottle")]["norm_mean"], [0.96, 0.4])  # drawn as it is
     assert curves.load_curves(tmp_path, "demo-weight").curves[("ILAD", "bottle")][0].to_dict() == {0: 0.05, 1: 0.04}
+
+
+def test_legend_counts_unfinished_runs_and_raw_returns_are_drawn_as_they_are(tmp_path: Path) -> None:
+    assert curves.legend_name("ILAD", 3, 3) == "ILAD (n=3)"
+    assert curves.legend_name("ILAD", 3, 1) == "ILAD (n=3, 2 unfinished)"
+    _run(tmp_path, "m", "Method", 0.36, "iteration,eval_train/return\n0,5\n1,9\n")
+    _run(tmp_path, "u", "Unfinished", None, "iteration,eval_train/return\n0,50\n1,90\n")
+    data = curves.load_curves(tmp_path, "return")
+    import matplotlib.pyplot as plt
+
+    drawn = {}
+    real_plot = plt.Axes.plot
+
+    def spy(ax, x, y, *a, **kw):
+        drawn[kw["label"]] = list(y)
+        return real_plot(ax, x, y, *a, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plt.Axes, "plot", spy)
+        curves.plot(data, tmp_path / "raw.png", "return", normalize=False)
+        assert drawn == {"Method (n=1)": [5.0, 9.0], "Unfinished (n=1, 1 unfinished)": [50.0, 90.0]}
+        curves.plot(data, tmp_path / "norm.png", "return")
+        assert drawn["Method (n=1)"] == [0.0, pytest.approx(4 / 85)]  # (5 - 5) / (90 - 5), (9 - 5) / 85
+    assert (tmp_path / "raw.png").stat().st_size > 0 and (tmp_path / "norm.png").stat().st_size > 0

@@ -12,7 +12,7 @@ import numpy as np
 import tyro
 
 from ilad_bench.cli import run_subcommand
-from ilad_bench.demos.defaults import PAPER_LAMBDA
+from ilad_bench.demos.defaults import PAPER_DELTA, PAPER_LAMBDA
 from ilad_bench.errors import IladBenchError
 
 
@@ -30,7 +30,7 @@ class Generate:
     """Motion planner: CEM-MPC (the paper) or RRT (Tab. 3 ablation)."""
     no_grasp_pose: bool = False
     """Ablation: plan on the palm-to-object distance instead of the target grasp."""
-    delta: float = 0.06
+    delta: float = PAPER_DELTA
     """Stop when the objective is below this (paper: 0.06; ablation: 0.1)."""
     execute: Literal["best", "mean"] = "best"
     """What CEM-MPC executes each step: the lowest-cost sample, or the refit elite mean (smoother)."""

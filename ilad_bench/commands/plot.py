@@ -31,6 +31,9 @@ class PlotConfig:
     diagnostic of the demo terms: the mean weight of the demo pairs (DAPG+PC, ILAD) or the share
     of demo pairs whose learned advantage A_phi is negative (ILAD; 0.5 means A_phi ranks the
     demos no better than chance)."""
+    raw: bool = False
+    """Draw raw values, not normalized (returns are min-max normalized per category and figure by
+    default, so two such figures do not compare; raw returns do)."""
 
 
 def main(argv: list[str]) -> int:
@@ -44,7 +47,7 @@ def main(argv: list[str]) -> int:
         print(f"warning: {line}", file=sys.stderr)
     if not data.curves:
         raise IladBenchError(f"no learning curves below {root}: run `ilad-bench run` first (metrics.csv per run folder)")
-    curves.plot(data, cfg.out, cfg.metric)
+    curves.plot(data, cfg.out, cfg.metric, normalize=False if cfg.raw else None)
     lines = f", {len(data.references)} reference lines" if curves.curve_metric(cfg.metric).with_test else ""
     print(f"wrote {cfg.out} ({len(data.curves)} curves{lines})", file=sys.stderr)
     return 0

@@ -574,7 +574,7 @@ class DemoWorker:
         and rolls it), the base at the grasp."""
         base, fingers = closing_targets(target_q, self.spec.squeeze)
         align = self.spec.close_steps // 2 if self.spec.reach_open else 0
-        opened = closing_targets(target_q, -self.spec.reach_open)[1]
+        opened = closing_targets(target_q, -self.spec.reach_open)[1] if align else fingers
         for t in range(self.spec.close_steps + self.spec.hold_steps):
             f = fingers
             if align:  # open reach: aligned with the fingers open, then closed on a linear ramp (no slam)

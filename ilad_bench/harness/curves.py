@@ -129,24 +129,34 @@ def summarize(curves: dict[Key, list[Any]], normalize: bool = True) -> dict[Key,
     return out
 
 
-def plot(data: CurveData, out: Path, metric: str = "return") -> Path:
+def legend_name(label: str, runs: int, finished: int) -> str:
+    """A curve's legend entry: its label and how many runs it averages, saying how many of them
+    have not finished (their curves end early): "ILAD (n=3, 1 unfinished)"."""
+    return f"{label} (n={runs}" + (f", {runs - finished} unfinished)" if finished < runs else ")")
+
+
+def plot(data: CurveData, out: Path, metric: str = "return", normalize: bool | None = None) -> Path:
     """Draw one panel per category (Agg backend) and save to `out`. For a metric `with_test`
     (success), each label names its mean final test success, and reference methods are dashed
-    horizontal lines."""
+    horizontal lines. `normalize` overrides the metric's own rule (False: raw returns, which
+    compare across figures; a figure normalized per category compares only within itself)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     m = curve_metric(metric)
-    summary = summarize(data.curves, m.normalize)
+    norm = m.normalize if normalize is None else normalize
+    summary = summarize(data.curves, norm)
+    ylabel = m.ylabel.removeprefix("normalized ") if m.normalize and not norm else m.ylabel
+    ylabel = f"normalized {ylabel}" if norm and not m.normalize else ylabel
     cats = sorted({c for _, c in summary}, key=lambda c: CATEGORIES.index(c) if c in CATEGORIES else 99)
     fig, axes = plt.subplots(1, len(cats), figsize=(4.2 * len(cats), 3.4), squeeze=False)
     for ax, cat in zip(axes[0], cats):
         for (label, c), s in sorted(summary.items()):
             if c != cat:
                 continue
-            name = f"{label} (n={int(s['n'].max())})"
+            name = legend_name(label, len(data.curves[(label, c)]), len(data.test.get((label, c), [])))
             if m.with_test and data.test.get((label, c)):
                 name += f", test {np.mean(data.test[(label, c)]):.2f}"
             line, = ax.plot(s["iteration"], s["norm_mean"], label=name)
@@ -160,7 +170,7 @@ def plot(data: CurveData, out: Path, metric: str = "return") -> Path:
             ax.set_ylim(-0.02, 1.02)
         ax.set_title(cat.capitalize())
         ax.set_xlabel("iteration")
-        ax.set_ylabel(m.ylabel)
+        ax.set_ylabel(ylabel)
         ax.legend(fontsize=7)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
