@@ -226,8 +226,14 @@ def profile_label(name: str, overrides: Sequence[str] = (), in_label: Sequence[s
     override of how a job runs (`harness.cores_per_job=1`, `NOT_HASHED`) is left out, so a row
     run with it is the same row as one run without, and so are `in_label`, the overrides the
     row label already shows (`harness.job.overrides_in_label`: "ILAD (T=50, lambda0'=0)")."""
-    shown = [o for o in overrides if changes_results(o) and o not in in_label]
+    shown = label_overrides(overrides, in_label)
     return name if not shown else f"{name} + {' '.join(shown)}"
+
+
+def label_overrides(overrides: Sequence[str], in_label: Sequence[str] = ()) -> list[str]:
+    """The overrides `profile_label` shows after " + ": those that can change a result
+    (`changes_results`) and that the row label does not already show (`in_label`)."""
+    return [o for o in overrides if changes_results(o) and o not in in_label]
 
 
 def parse_value(text: str) -> Any:

@@ -148,8 +148,7 @@ def plot(data: CurveData, out: Path, metric: str = "return", normalize: bool | N
     m = curve_metric(metric)
     norm = m.normalize if normalize is None else normalize
     summary = summarize(data.curves, norm)
-    ylabel = m.ylabel.removeprefix("normalized ") if m.normalize and not norm else m.ylabel
-    ylabel = f"normalized {ylabel}" if norm and not m.normalize else ylabel
+    ylabel = ("normalized " if norm else "") + m.ylabel.removeprefix("normalized ")
     cats = sorted({c for _, c in summary}, key=lambda c: CATEGORIES.index(c) if c in CATEGORIES else 99)
     fig, axes = plt.subplots(1, len(cats), figsize=(4.2 * len(cats), 3.4), squeeze=False)
     for ax, cat in zip(axes[0], cats):

@@ -135,11 +135,10 @@ def unlabelled_overrides(spec: MethodSpec, prof: dict[str, Any], variant: str) -
     """The profile's overrides that can change a result and that the row label does not show
     (`--set demos.lam=100`, `--set harness.eval_trials=20`; not `harness.cores_per_job=1`,
     not `method.ilad.lambda0_prime=0`, which is "lambda0'=0"): what the results' profile label
-    adds after " + " (`profiles.profile_label`)."""
-    from ilad_bench.profiles import changes_results
+    adds after " + " (`profiles.label_overrides`)."""
+    from ilad_bench.profiles import label_overrides
 
-    shown = set(overrides_in_label(spec, prof, variant))
-    return [o for o in prof.get("overrides", []) if changes_results(o) and o not in shown]
+    return label_overrides(prof.get("overrides", []), overrides_in_label(spec, prof, variant))
 
 
 def row_label(method: str, variant: str) -> str:
