@@ -44,6 +44,13 @@ from ilad_bench.tasks.vec_env import (SUITE_OBS_MODES, _env_kwargs, _make_suite,
                                       env_seeds, suite_obs)
 
 
+#: The parts of a lean step's wall time (`LeanRelocateVecEnv.step_breakdown_s`): the controllers'
+#: law for every env's drive targets (batched), the writes to the PhysX joint drives, the physics
+#: substeps, the pose and velocity reads, the hand-object contact scan, and the task's evaluation,
+#: observation and reward (batched; in "pointcloud" obs mode also each scene's camera).
+STEP_PARTS = ("controller_law", "drive_writes", "physics", "state_reads", "contact_scan", "task_math")
+
+
 # ----------------------------------------------------------------------------------------------
 # the control law of the task's PD joint controllers, in numpy (shared with demos.sim.CPURolloutSim)
 @dataclasses.dataclass
@@ -148,7 +155,7 @@ def controller_commands(u: Any, groups: list[ControllerGroup]) -> dict[str, np.n
 class _Scene:
     """One environment's PhysX handles and its episode constants, as the lean step reads them."""
 
-    def __init__(self, env: Any) -> None:
+    def __init__(self, env: Any, time_s: dict[str, float]) -> None:
         u = env.unwrapped
         self.env, self.u = env, u
         self.px = u.scene.px
@@ -156,8 +163,8 @@ class _Scene:
         self.palm = u.agent.palm_link._objs[0]
         self.substeps = int(u._sim_steps_per_control)
         self.groups, self.joints = controller_groups(u)
-        self.physics_s = 0.0
-        """Wall time inside the PhysX substeps (the physics-only share of a step)."""
+        self.time_s = time_s
+        """Where the step's wall time goes (`STEP_PARTS`), summed over the vec env's scenes."""
         self.episode()
 
     def episode(self) -> None:
@@ -172,24 +179,32 @@ class _Scene:
 
     def step(self, targets: list[np.ndarray]) -> None:
         """One control step: this env's drive targets of each group, then the physics substeps."""
+        t0 = time.perf_counter()
         for joints, target in zip(self.joints, targets):
             for joint, value in zip(joints, target.tolist()):
                 joint.set_drive_target(value)
-        t0 = time.perf_counter()
+        t1 = time.perf_counter()
         for _ in range(self.substeps):
             self.px.step()
-        self.physics_s += time.perf_counter() - t0
+        t2 = time.perf_counter()
+        self.time_s["drive_writes"] += t1 - t0
+        self.time_s["physics"] += t2 - t1
         self.unsynced += 1
 
     def read(self) -> tuple[np.ndarray, ...]:
         """(object raw pose 7, qpos, qvel, object linear and angular velocity, palm raw pose 7, touching)."""
         from ilad_bench.tasks.relocate import cpu_hand_touches
 
+        t0 = time.perf_counter()
         pose, palm = self.entity.pose, self.palm.entity_pose
         self.qpos = self.art.get_qpos()  # also the next step's start (what the controllers read)
-        return (np.concatenate([pose.p, pose.q]), self.qpos, self.art.get_qvel(), self.body.linear_velocity,
-                self.body.angular_velocity, np.concatenate([palm.p, palm.q]),
-                cpu_hand_touches(self.px, self.entity, self.hand_entities))
+        out = (np.concatenate([pose.p, pose.q]), self.qpos, self.art.get_qvel(), self.body.linear_velocity,
+               self.body.angular_velocity, np.concatenate([palm.p, palm.q]))
+        t1 = time.perf_counter()
+        touching = cpu_hand_touches(self.px, self.entity, self.hand_entities)
+        self.time_s["state_reads"] += t1 - t0
+        self.time_s["contact_scan"] += time.perf_counter() - t1
+        return (*out, touching)
 
     def sync(self) -> None:
         """Write what ManiSkill's own steps would have left behind (the controllers' commands, the
@@ -233,8 +248,11 @@ class LeanRelocateVecEnv:
         self._normalized = kwargs.get("reward_mode") == "normalized_dense"
         self._shards: list[_ShardClient] = []
         self._scenes: list[_Scene] = []
+        self._time_s = dict.fromkeys((*STEP_PARTS, "step_wall"), 0.0)
+        self.steps_taken = 0
+        """Batched control steps taken in this process (one per `step` call; 0 with workers)."""
         if self.workers == 1:
-            self._scenes = [_Scene(_make_suite(category, dict(kwargs))) for _ in range(self.num_envs)]
+            self._scenes = [_Scene(_make_suite(category, dict(kwargs)), self._time_s) for _ in range(self.num_envs)]
             u = self._scenes[0].u
             self.max_episode_steps = int(self._scenes[0].env.get_wrapper_attr("_max_episode_steps"))
             self.single_action_dim = int(u.single_action_space.shape[0])
@@ -251,7 +269,13 @@ class LeanRelocateVecEnv:
     @property
     def physics_time_s(self) -> float:
         """Wall time spent inside the PhysX substeps so far (in-process envs only; 0 with workers)."""
-        return sum(s.physics_s for s in self._scenes)
+        return self._time_s["physics"]
+
+    def step_breakdown_s(self) -> dict[str, float]:
+        """Wall time of the lean steps so far by part (`STEP_PARTS`; in-process envs only, zeros
+        with workers; kept after `close`), and `step_wall`, the wall time of the `step` calls they
+        are part of."""
+        return dict(self._time_s)
 
     @property
     def unwrapped(self) -> None:
@@ -302,7 +326,9 @@ class LeanRelocateVecEnv:
             self.env_time_s += time.perf_counter() - t0
             return tuple(_stack_trees([o[j] for o in out]) if j in (0, 4) else torch.cat([o[j] for o in out]) for j in range(5))
         result = self._step_local(a)
-        self.env_time_s += time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        self.env_time_s += dt
+        self._time_s["step_wall"] += dt
         return result
 
     def _step_local(self, a: torch.Tensor) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor, dict]:
@@ -310,6 +336,7 @@ class LeanRelocateVecEnv:
         from ilad_bench.tasks.pointcloud import transform_points
 
         scenes = self._scenes
+        t0 = time.perf_counter()
         # every env's drive targets in one op per group (scenes are independent: the order of
         # reads and writes across them does not matter)
         qpos = np.stack([s.qpos for s in scenes])
@@ -321,9 +348,11 @@ class LeanRelocateVecEnv:
                 for s, c in zip(scenes, cmd):
                     s.commands[g.uid] = c
             targets.append(target)
+        self._time_s["controller_law"] += time.perf_counter() - t0
         for i, s in enumerate(scenes):
             s.step([t[i] for t in targets])
         reads = [s.read() for s in scenes]
+        t0 = time.perf_counter()
         raw, qpos, qvel, lin, ang, palm = (torch.from_numpy(np.stack([r[j] for r in reads]).astype(np.float32)) for j in range(6))
         touching = torch.tensor([r[6] for r in reads], dtype=torch.bool)
         us = [s.u for s in scenes]
@@ -347,6 +376,8 @@ class LeanRelocateVecEnv:
             reward = reward / MAX_DENSE_REWARD
         terminated = info["fail"].clone()
         truncated = torch.as_tensor(self._t >= self.max_episode_steps)
+        self._time_s["task_math"] += time.perf_counter() - t0
+        self.steps_taken += 1
         return dict(state=state, object_pointcloud=points), reward.float(), terminated, truncated, info
 
     def _episode_constants(self) -> tuple[torch.Tensor, ...]:

@@ -148,10 +148,13 @@ def test_bad_dataset_inputs(smoke, tmp_path):
 
 def test_demos_info_cli(smoke, capsys):
     from ilad_bench.commands.demos import main
+    from ilad_bench.demos import load_dataset
 
     assert main(["info", str(smoke["path"]), "--json", "--lift-steps", "10"]) == 0
     stats = json.loads(capsys.readouterr().out)
     assert stats["demos"] == 2 and stats["env_id"] == "ILADRelocateBottle-v1"
+    pool = load_dataset(smoke["path"]).info["env_info"]["env_kwargs"]["object_ids"]
+    assert stats["objects"] + len(stats["objects_without_demos"]) == len(pool) and set(stats["objects_without_demos"]) < set(pool)
     assert 0 < stats["reach_rate"] <= 1
     assert stats["closing"] == {"close_steps": 12, "hold_steps": 5, "squeeze": 0.3}
     assert 0 < stats["end_palm_object_m_median"] < 0.5 and 0 <= stats["end_finger_error_rad_mean"] < 1.0

@@ -111,3 +111,44 @@ def test_harness_hands_rollout_and_cores_to_the_task_factory() -> None:
     factory = _make_factory(prof, object(), "bottle", ["bottle-004"], workers=2)
     assert (factory.rollout, factory.workers, factory.object_ids) == ("gym", 2, ["bottle-004"])
     assert _make_factory(load_profile("smoke"), object(), "bottle", None).rollout == "lean"
+
+
+def test_step_breakdown_accounts_for_the_step_time() -> None:
+    """`step_breakdown_s`: every part of the lean step timed, the physics the same figure as
+    `physics_time_s`, the parts within the wall time of the `step` calls, and the counts kept
+    after `close` (`bench methods` reads them from closed training envs)."""
+    from ilad_bench.bench.env import step_breakdown_us
+    from ilad_bench.tasks.lean import STEP_PARTS
+
+    env = LeanRelocateVecEnv("bottle", 2)
+    try:
+        obs, _ = env.reset(seed=[3, 4])
+        oracle = RelocateOracle()
+        for _ in range(5):
+            obs = env.step(oracle.act(obs))[0]
+        before_close = env.step_breakdown_s()
+    finally:
+        env.close()
+    parts = env.step_breakdown_s()
+    assert parts == before_close and env.steps_taken == 5
+    assert set(parts) == {*STEP_PARTS, "step_wall"} and all(parts[k] > 0 for k in STEP_PARTS)
+    assert parts["physics"] == env.physics_time_s
+    wall = parts.pop("step_wall")
+    assert sum(parts.values()) <= wall
+    us = step_breakdown_us(parts, env_steps=10, wall_s=wall)
+    assert us["total"] == pytest.approx(1e5 * wall) and us["other"] >= 0
+    assert sum(v for k, v in us.items() if k != "total") == pytest.approx(us["total"])
+
+
+def test_bench_methods_reports_the_lean_step_breakdown() -> None:
+    """`bench methods` reads the breakdown of the method's own rollouts (its envs are closed by
+    then): every part, per env step, adding up to the step's time."""
+    from ilad_bench.bench.methods import BenchMethodsConfig, measure
+    from ilad_bench.tasks.lean import STEP_PARTS
+
+    res = measure(BenchMethodsConfig(profile="smoke", methods=("rl",), iterations=2, rates=False))
+    us = res["methods"]["rl"]["lean_us_per_env_step"]
+    assert set(us) == {*STEP_PARTS, "other", "total"} and all(us[k] > 0 for k in STEP_PARTS)
+    assert sum(v for k, v in us.items() if k != "total") == pytest.approx(us["total"])
+    gym = measure(BenchMethodsConfig(profile="smoke", methods=("rl",), iterations=1, rates=False, rollout="gym"))
+    assert "lean_us_per_env_step" not in gym["methods"]["rl"]  # no lean steps in this process

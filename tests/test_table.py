@@ -105,14 +105,28 @@ def test_main_table_cells_mean_std_n_and_missing(runs: Path) -> None:
     assert "| DAPG+PC | 0.40 ± 0.16 (n=3) / 0.52 ± 0.11 | — / 0.56 ± 0.14 |" in md
     assert "0.00 ± 0.00 (n=0)" not in md
     # rliable aggregates: IQM of DAPG+PC's three bottle scores is their trimmed mean
-    est, lo, hi, n = t.aggregates["DAPG+PC"]
-    assert n == 3 and lo <= est <= hi
+    est, lo, hi, n, total = t.aggregates["DAPG+PC"]
+    assert n == total == 3 and lo <= est <= hi
     # P(ILAD > DAPG+PC) on bottle: pairs (0.9|1.0 vs 0.2|0.4|0.6): all 6 greater
     assert t.improvement[("ILAD (T=50)", "DAPG+PC")] == pytest.approx(1.0)
     assert t.improvement[("DAPG+PC", "ILAD (T=50)")] == pytest.approx(0.0)
     csv = tables.render(t, "csv")
     assert "DAPG+PC,bottle,success_at_end,0.4000,0.1633,3,0.52,0.11" in csv
     assert "\\pm" in tables.render(t, "latex")
+
+
+def test_aggregate_with_unequal_seeds_says_which_scores(tmp_path: Path) -> None:
+    """Three bottle seeds and one can seed: the stratified bootstrap takes the first seed of
+    each category (2 of the row's 4 scores), and the table says so rather than "all scores"."""
+    for seed, v in enumerate([0.2, 0.4, 0.6]):
+        _write(tmp_path, "rl", "", "RL", "bottle", seed, v, v)
+    _write(tmp_path, "rl", "", "RL", "can", 0, 0.8, 0.8)
+    found, _ = results.collect(tmp_path)
+    t = tables.build(found, reps=100)
+    est, lo, hi, used, total = t.aggregates["RL"]
+    assert (used, total) == (2, 4) and est == pytest.approx(0.5)  # IQM of (0.2, 0.8): their mean
+    md = tables.render(t, "markdown")
+    assert "- RL: 0.50 [" in md and "(2 of 4 scores)" in md and "unequal seed counts" in md
 
 
 def test_full_average_and_success_once(tmp_path: Path) -> None:

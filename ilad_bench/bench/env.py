@@ -158,14 +158,33 @@ def step_rates(category: str, object_ids: list[str] | None = None, num_envs: int
     try:
         with torch.no_grad():
             env_step = run(gym_env, episodes * num_envs)
-            physics0 = lean.physics_time_s
+            before = lean.step_breakdown_s()
             lean_rate = run(lean, episodes)
-            physics = episodes * num_envs * lean.max_episode_steps / (lean.physics_time_s - physics0)
+            after = lean.step_breakdown_s()
     finally:
         gym_env.close()
         lean.close()
+    env_steps = episodes * num_envs * lean.max_episode_steps
+    parts = {k: after[k] - before[k] for k in after}
+    wall = parts.pop("step_wall")
+    physics = env_steps / parts["physics"]
     return {"env_step_steps_per_s": env_step, "lean_steps_per_s": lean_rate, "physics_steps_per_s": physics,
-            "lean_vs_physics": physics / lean_rate, "lean_vs_env_step": lean_rate / env_step, "num_envs": num_envs}
+            "lean_vs_physics": physics / lean_rate, "lean_vs_env_step": lean_rate / env_step, "num_envs": num_envs,
+            "lean_us_per_env_step": step_breakdown_us(parts, env_steps, wall)}
+
+
+def step_breakdown_us(parts_s: dict[str, float], env_steps: int, wall_s: float) -> dict[str, float]:
+    """Microseconds per env step of each part of the lean step (`tasks.lean.STEP_PARTS`) from
+    their summed seconds over `env_steps` env steps, plus `other` (the rest of the `wall_s` the
+    `step` calls took) and `total`."""
+    us = {k: 1e6 * v / env_steps for k, v in parts_s.items()}
+    total = 1e6 * wall_s / env_steps
+    return {**us, "other": total - sum(us.values()), "total": total}
+
+
+def breakdown_text(us: dict[str, float]) -> str:
+    """`physics 812 us (78%), ...` of a `step_breakdown_us` result."""
+    return ", ".join(f"{k.replace('_', ' ')} {v:.0f} us ({100 * v / us['total']:.0f}%)" for k, v in us.items() if k != "total")
 
 
 def time_adroit(steps: int) -> dict[str, float]:
@@ -277,10 +296,12 @@ def main(argv: list[str]) -> int:
         med = f"({r['median_steps_per_s']:.0f})" if "median_steps_per_s" in r else ""
         reset = f"{r['reset_ms']:.1f}" if "reset_ms" in r else "-"
         print(f"{name:<56}{r['control_hz']:>5.0f}{r['steps_per_s']:>8.0f}{med:>8}{r['sim_s_per_s']:>9.1f}{ratio:>10}{lifted:>8}{oracle:>8}{reset:>10}")
+    print(f"lean step of the oracle episodes ({cfg.lean_envs} envs), per env step: {breakdown_text(rates['lean_us_per_env_step'])}")
     if cfg.json_out:
         from ilad_bench import io
 
-        io.atomic_write_json(cfg.json_out, dict(machine=_load(), object_id=cfg.object_id, rows=rows))
+        io.atomic_write_json(cfg.json_out, dict(machine=_load(), object_id=cfg.object_id, rows=rows,
+                                                lean_us_per_env_step=rates["lean_us_per_env_step"]))
     return 0
 
 

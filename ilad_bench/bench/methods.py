@@ -63,6 +63,21 @@ def _task(prof: dict[str, Any], category: str, rollout: str = "lean", workers: i
                                rollout=rollout, workers=workers)
 
 
+class _Recorder:
+    """A task factory that keeps the envs it makes (to read their step breakdowns after training)."""
+
+    def __init__(self, task: Any) -> None:
+        self.task, self.made = task, []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.task, name)
+
+    def make(self, num_envs: int, **kwargs: Any) -> Any:
+        env = self.task.make(num_envs, **kwargs)
+        self.made.append(env)
+        return env
+
+
 def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
     """Run the benchmark; return the figures per method."""
     import torch
@@ -105,7 +120,8 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
             loader = demos if spec.needs_demos(mcfg) else None
             if loader is not None:
                 loader()  # record before timing
-            ctx = local_context(task, tmp, cfg.seed, load_demos=loader, on_report=lambda it, m, a: ends.append(time.perf_counter()))
+            recorder = _Recorder(task)
+            ctx = local_context(recorder, tmp, cfg.seed, load_demos=loader, on_report=lambda it, m, a: ends.append(time.perf_counter()))
             t0 = time.perf_counter()
             spec.train(mcfg, ctx)
             total = time.perf_counter() - t0
@@ -135,11 +151,27 @@ def measure(cfg: BenchMethodsConfig) -> dict[str, Any]:
             "trajectories_per_iter": mcfg.trajectories_per_iter,
             "num_envs": mcfg.num_envs,
         }
+        lean_steps = _lean_breakdown(recorder.made)
+        if lean_steps is not None:  # in-process lean rollouts: where their steps' time went
+            out["methods"][name]["lean_us_per_env_step"] = lean_steps
     if cfg.rates:
         from ilad_bench.bench.env import step_rates
 
         out["step_rates"] = step_rates(cfg.category, task.object_ids, num_envs=4)
     return out
+
+
+def _lean_breakdown(envs: list[Any]) -> dict[str, float] | None:
+    """`bench.env.step_breakdown_us` over all steps of the in-process lean envs among `envs`
+    (training and evaluation rollouts), or None where none stepped in this process."""
+    from ilad_bench.bench.env import step_breakdown_us
+
+    lean = [e for e in envs if getattr(e, "steps_taken", 0)]
+    if not lean:
+        return None
+    parts = {k: sum(e.step_breakdown_s()[k] for e in lean) for k in lean[0].step_breakdown_s()}
+    wall = parts.pop("step_wall")
+    return step_breakdown_us(parts, sum(e.steps_taken * e.num_envs for e in lean), wall)
 
 
 def main(argv: list[str]) -> int:
@@ -157,6 +189,11 @@ def main(argv: list[str]) -> int:
             f"{m['learning_s']:>8.2f} {100 * m['simulation_share']:>5.0f}% {m['env_steps_per_s_in_rollouts']:>8.0f} "
             f"{m['control_steps_per_s_per_core']:>12.0f} {m['setup_s']:>8.1f}  ({m['trajectories_per_iter']}, {m['num_envs']}, {m['cores']})"
         )
+    from ilad_bench.bench.env import breakdown_text
+
+    for name, m in res["methods"].items():
+        if "lean_us_per_env_step" in m:
+            print(f"{name} rollouts' lean step, per env step: {breakdown_text(m['lean_us_per_env_step'])}")
     if "step_rates" in res:
         r = res["step_rates"]
         print(f"same machine, same run, oracle episodes in one process: env.step {r['env_step_steps_per_s']:.0f} steps/s, "

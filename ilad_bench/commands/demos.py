@@ -128,12 +128,16 @@ def dataset_stats(ds) -> dict:
     meta = ds.meta
     attempts = meta.get("attempts", len(eps))
     objs = sorted({e.get("object_id", "") for e in eps})
+    # the objects the dataset was made on (its env's pool): attempts draw their object at random,
+    # so the first successes need not cover every one
+    pool = list((ds.info.get("env_info") or {}).get("env_kwargs", {}).get("object_ids") or [])
     return {
         "path": str(ds.path),
         "env_id": ds.env_id,
         "name": meta.get("name"),
         "demos": len(eps),
         "objects": len(objs),
+        "objects_without_demos": sorted(set(pool) - set(objs)),
         "attempts": attempts,
         "reach_rate": round(meta.get("reached", len(eps)) / max(1, attempts), 3),
         "steps_mean": round(float(steps.mean()), 1) if len(eps) else 0.0,

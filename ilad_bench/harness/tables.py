@@ -80,8 +80,11 @@ class Table:
     rows: list[str]
     columns: list[str]
     cells: dict[tuple[str, str], Cell]
-    aggregates: dict[str, tuple[float, float, float, int]]
-    """row -> (IQM, CI low, CI high, number of scores)."""
+    aggregates: dict[str, tuple[float, float, float, int, int]]
+    """row -> (IQM, CI low, CI high, scores aggregated, scores the row has). rliable's
+    stratified bootstrap takes a (runs x categories) matrix, so where categories have different
+    numbers of seeds each contributes its first seeds, as many as the fewest has
+    (`stats.score_matrix`): then fewer scores are aggregated than the row has."""
     improvement: dict[tuple[str, str], float]
     """(row x, row y) -> probability that x improves on y, over their shared categories."""
     notes: list[str]
@@ -232,7 +235,7 @@ def build(results: Sequence[Result], *, table: str = "main", metric: str = "succ
             cells[(row, "average")] = Cell(m, sd, n, _paper(paper, label, "average"))
     if "average" in columns:
         notes.append("Average: mean over categories per seed, then mean ± std over the seeds that have every category.")
-    aggregates: dict[str, tuple[float, float, float, int]] = {}
+    aggregates: dict[str, tuple[float, float, float, int, int]] = {}
     matrices: dict[str, tuple[list[str], dict[str, list[float]]]] = {}
     for row in rows:
         per_cat = {c: [v for _, v in sorted(by_row[row].get(c, {}).items())] for c in cats}
@@ -241,7 +244,7 @@ def build(results: Sequence[Result], *, table: str = "main", metric: str = "succ
         mat = stats.score_matrix(per_cat, present) if present else None
         if mat is not None:
             est, lo, hi = stats.iqm_ci(mat, reps=reps)
-            aggregates[row] = (est, lo, hi, int(mat.size))
+            aggregates[row] = (est, lo, hi, int(mat.size), sum(len(per_cat[c]) for c in present))
     improvement: dict[tuple[str, str], float] = {}
     for x in rows:
         for y in rows:
@@ -255,6 +258,12 @@ def build(results: Sequence[Result], *, table: str = "main", metric: str = "succ
             if mx is not None and my is not None:
                 improvement[(x, y)] = stats.probability_of_improvement(mx, my)
     return Table(table, metric, rows, list(columns), cells, aggregates, improvement, notes)
+
+
+def _aggregate_text(agg: tuple[float, float, float, int, int]) -> str:
+    """`0.79 [0.41, 0.95] (4 scores)`, or `(4 of 5 scores)` where only some were aggregated."""
+    est, lo, hi, used, total = agg
+    return f"{est:.2f} [{lo:.2f}, {hi:.2f}] ({used} scores)" if used == total else f"{est:.2f} [{lo:.2f}, {hi:.2f}] ({used} of {total} scores)"
 
 
 def _paper(paper: dict[str, Any], label: str, col: str) -> tuple[float, float | None] | None:
@@ -313,11 +322,14 @@ def render(t: Table, fmt: str = "markdown", with_paper: bool = False) -> str:
         out.append("| (no finished runs) |" + f" {MISSING} |" * len(heads))
     out += [""] + [f"- {n}" for n in t.notes]
     if t.aggregates:
-        out += ["", "IQM over all (seed, category) scores, 95% stratified-bootstrap CI:", ""]
+        out += ["", "IQM over the (seed, category) scores, 95% stratified-bootstrap CI:", ""]
         for row in t.rows:
             if row in t.aggregates:
-                est, lo, hi, n = t.aggregates[row]
-                out.append(f"- {row}: {est:.2f} [{lo:.2f}, {hi:.2f}] ({n} scores)")
+                out.append(f"- {row}: {_aggregate_text(t.aggregates[row])}")
+        if any(a[3] < a[4] for a in t.aggregates.values()):
+            out += ["", "\"k of n scores\": the row's categories have unequal seed counts; each contributes its first "
+                    "seeds, as many as its category with the fewest has (the stratified bootstrap takes a seeds x "
+                    "categories matrix)."]
     if t.improvement:
         rows = [r for r in t.rows if r in t.aggregates]
         out += ["", "Probability of improvement P(row > column), over shared categories:", ""]
