@@ -133,10 +133,9 @@ def test_step_breakdown_accounts_for_the_step_time() -> None:
     assert parts == before_close and env.steps_taken == 5
     assert set(parts) == {*STEP_PARTS, "step_wall"} and all(parts[k] > 0 for k in STEP_PARTS)
     assert parts["physics"] == env.physics_time_s
-    wall = parts.pop("step_wall")
-    assert sum(parts.values()) <= wall
-    us = step_breakdown_us(parts, env_steps=10, wall_s=wall)
-    assert us["total"] == pytest.approx(1e5 * wall) and us["other"] >= 0
+    assert sum(parts[k] for k in STEP_PARTS) <= parts["step_wall"]
+    us = step_breakdown_us(parts, env_steps=10)
+    assert us["total"] == pytest.approx(1e5 * parts["step_wall"]) and us["other"] >= 0
     assert sum(v for k, v in us.items() if k != "total") == pytest.approx(us["total"])
 
 

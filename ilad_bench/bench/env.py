@@ -165,20 +165,20 @@ def step_rates(category: str, object_ids: list[str] | None = None, num_envs: int
         gym_env.close()
         lean.close()
     env_steps = episodes * num_envs * lean.max_episode_steps
-    parts = {k: after[k] - before[k] for k in after}
-    wall = parts.pop("step_wall")
-    physics = env_steps / parts["physics"]
+    us = step_breakdown_us({k: after[k] - before[k] for k in after}, env_steps)
+    physics = 1e6 / us["physics"]
     return {"env_step_steps_per_s": env_step, "lean_steps_per_s": lean_rate, "physics_steps_per_s": physics,
             "lean_vs_physics": physics / lean_rate, "lean_vs_env_step": lean_rate / env_step, "num_envs": num_envs,
-            "lean_us_per_env_step": step_breakdown_us(parts, env_steps, wall)}
+            "lean_us_per_env_step": us}
 
 
-def step_breakdown_us(parts_s: dict[str, float], env_steps: int, wall_s: float) -> dict[str, float]:
-    """Microseconds per env step of each part of the lean step (`tasks.lean.STEP_PARTS`) from
-    their summed seconds over `env_steps` env steps, plus `other` (the rest of the `wall_s` the
-    `step` calls took) and `total`."""
-    us = {k: 1e6 * v / env_steps for k, v in parts_s.items()}
-    total = 1e6 * wall_s / env_steps
+def step_breakdown_us(times_s: dict[str, float], env_steps: int) -> dict[str, float]:
+    """Microseconds per env step of each part of the lean step (`tasks.lean.STEP_PARTS`) from a
+    `LeanRelocateVecEnv.step_breakdown_s` record (or a sum or difference of them) over `env_steps`
+    env steps, plus `other` (the rest of its `step_wall`) and `total` (the `step_wall`)."""
+    parts = dict(times_s)
+    total = 1e6 * parts.pop("step_wall") / env_steps
+    us = {k: 1e6 * v / env_steps for k, v in parts.items()}
     return {**us, "other": total - sum(us.values()), "total": total}
 
 

@@ -169,9 +169,8 @@ def _lean_breakdown(envs: list[Any]) -> dict[str, float] | None:
     lean = [e for e in envs if getattr(e, "steps_taken", 0)]
     if not lean:
         return None
-    parts = {k: sum(e.step_breakdown_s()[k] for e in lean) for k in lean[0].step_breakdown_s()}
-    wall = parts.pop("step_wall")
-    return step_breakdown_us(parts, sum(e.steps_taken * e.num_envs for e in lean), wall)
+    times = {k: sum(e.step_breakdown_s()[k] for e in lean) for k in lean[0].step_breakdown_s()}
+    return step_breakdown_us(times, sum(e.steps_taken * e.num_envs for e in lean))
 
 
 def main(argv: list[str]) -> int:
