@@ -126,7 +126,7 @@ def test_aggregate_with_unequal_seeds_says_which_scores(tmp_path: Path) -> None:
     est, lo, hi, used, total = t.aggregates["RL"]
     assert (used, total) == (2, 4) and est == pytest.approx(0.5)  # IQM of (0.2, 0.8): their mean
     md = tables.render(t, "markdown")
-    assert "- RL: 0.50 [" in md and "(2 of 4 scores)" in md and "unequal seed counts" in md
+    assert "- RL: 0.50 [" in md and "(2 of 4 scores)" in md and "unequal seed counts" in md and "improvement below uses the same" in md
 
 
 def test_full_average_and_success_once(tmp_path: Path) -> None:

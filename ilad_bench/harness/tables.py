@@ -329,7 +329,7 @@ def render(t: Table, fmt: str = "markdown", with_paper: bool = False) -> str:
         if any(a[3] < a[4] for a in t.aggregates.values()):
             out += ["", "\"k of n scores\": the row's categories have unequal seed counts; each contributes its first "
                     "seeds, as many as its category with the fewest has (the stratified bootstrap takes a seeds x "
-                    "categories matrix)."]
+                    "categories matrix); the probability of improvement below uses the same scores."]
     if t.improvement:
         rows = [r for r in t.rows if r in t.aggregates]
         out += ["", "Probability of improvement P(row > column), over shared categories:", ""]
