@@ -169,7 +169,8 @@ def _lean_breakdown(envs: list[Any]) -> dict[str, float] | None:
     lean = [e for e in envs if getattr(e, "steps_taken", 0)]
     if not lean:
         return None
-    times = {k: sum(e.step_breakdown_s()[k] for e in lean) for k in lean[0].step_breakdown_s()}
+    records = [e.step_breakdown_s() for e in lean]
+    times = {k: sum(r[k] for r in records) for k in records[0]}
     return step_breakdown_us(times, sum(e.steps_taken * e.num_envs for e in lean))
 
 

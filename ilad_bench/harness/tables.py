@@ -263,7 +263,8 @@ def build(results: Sequence[Result], *, table: str = "main", metric: str = "succ
 def _aggregate_text(agg: tuple[float, float, float, int, int]) -> str:
     """`0.79 [0.41, 0.95] (4 scores)`, or `(4 of 5 scores)` where only some were aggregated."""
     est, lo, hi, used, total = agg
-    return f"{est:.2f} [{lo:.2f}, {hi:.2f}] ({used} scores)" if used == total else f"{est:.2f} [{lo:.2f}, {hi:.2f}] ({used} of {total} scores)"
+    count = f"{used}" if used == total else f"{used} of {total}"
+    return f"{est:.2f} [{lo:.2f}, {hi:.2f}] ({count} scores)"
 
 
 def _paper(paper: dict[str, Any], label: str, col: str) -> tuple[float, float | None] | None:
