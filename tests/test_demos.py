@@ -160,8 +160,10 @@ def test_demos_info_cli(smoke, capsys):
     assert 0 < stats["end_palm_object_m_median"] < 0.5 and 0 <= stats["end_finger_error_rad_mean"] < 1.0
     assert 0 <= stats["end_touching_rate"] <= 1
     assert stats["liftability_demos"] == 2 and stats["liftability_steps"] == 10
-    for key in ("liftability", "lifted_rate", "liftability_oracle_grip", "lifted_rate_oracle_grip"):
+    for key in ("liftability", "lifted_rate", "liftability_oracle_grip", "lifted_rate_oracle_grip",
+                "liftability_target_grasp", "lifted_rate_target_grasp"):
         assert 0 <= stats[key] <= 1
+    assert stats["liftability_target_grasp_demos"] == 2  # both demos have a target grasp
     assert main(["info", str(smoke["path"]), "--json", "--no-liftability"]) == 0
     assert "liftability" not in json.loads(capsys.readouterr().out)
 
@@ -231,7 +233,7 @@ def test_liftability_of_a_tiny_dataset(smoke):
     from ilad_bench.demos.liftability import demo_ends, liftability
 
     ds = load_dataset(smoke["path"])
-    for grip in ("oracle", "demo"):
+    for grip in ("oracle", "demo", "grasp"):
         lift = liftability(ds, steps=5, max_demos=1, grip=grip)
         assert lift.demos == 1 and lift.steps == 5 and lift.grip == grip
         assert 0.0 <= lift.rate <= 1.0 and 0.0 <= lift.lifted_rate <= 1.0
@@ -242,6 +244,38 @@ def test_liftability_of_a_tiny_dataset(smoke):
         liftability(ds, grip="tight")
     with pytest.raises(IladBenchError, match="at least 1"):
         liftability(ds, steps=0)
+
+
+def test_hand_at_sets_the_target_grasp_in_the_reset_state(smoke):
+    """The "grasp" start of liftability: the demo's reset state with the hand's joints (and the
+    finger controller's command) at the target grasp, at rest; the object where it lay."""
+    from ilad_bench.demos import load_dataset
+    from ilad_bench.demos.dataset import state_at
+    from ilad_bench.demos.liftability import hand_at
+    from ilad_bench.demos.sim import make_task_env
+
+    ds = load_dataset(smoke["path"])
+    kw = ds.info["env_info"]["env_kwargs"]
+    ep = ds.episodes[0]
+    env = make_task_env(ds.meta["category"], kw["object_ids"], kw["split"], control_mode=ep["control_mode"])
+    try:
+        u = env.unwrapped
+        with h5py.File(ds.path, "r") as f:
+            g = f[f"traj_{ep['episode_id']}"]
+            target = np.asarray(g["target_qpos"], dtype=np.float32)
+            reset = state_at(g["env_states"], 0)
+        env.reset(seed=ep["episode_seed"])
+        state = hand_at(reset, u.agent.robot.name, target)
+        assert not torch.equal(state["articulations"][u.agent.robot.name], reset["articulations"][u.agent.robot.name])
+        u.set_state_dict(state)
+        np.testing.assert_allclose(u.agent.robot.get_qpos()[0].cpu().numpy(), target, atol=1e-5)
+        assert float(u.agent.robot.get_qvel().abs().max()) == 0.0
+        for name, pose in reset["actors"].items():  # the object (and every other actor) where it lay
+            np.testing.assert_allclose(state["actors"][name].numpy(), pose.numpy())
+        with pytest.raises(IladBenchError, match="13 \\+ 2 x 21"):
+            hand_at(reset, u.agent.robot.name, target[:21])
+    finally:
+        env.close()
 
 
 def test_ablation_flags_change_what_is_planned(smoke):

@@ -74,8 +74,9 @@ class Info:
     json: bool = False
     """Print JSON instead of text."""
     liftability: bool = True
-    """Simulate the oracle's lift-and-carry from the demos' end states, with its own closing and
-    holding the demo's grip (about 1 s per demo each)."""
+    """Simulate the oracle's lift-and-carry from the demos' end states, holding the demo's grip
+    and with its own closing, and from each demo's reset state with the hand set at its target
+    grasp (the grasps' own liftability, the dataset's ceiling); about 1 s per demo each."""
     max_demos: int = 20
     """Liftability of the first N demos (0: all)."""
     lift_steps: int = 60
@@ -162,11 +163,14 @@ def run_info(cfg: Info) -> int:
     if cfg.liftability:
         from ilad_bench.demos.liftability import GRIPS, liftability
 
-        for grip in GRIPS:  # holding the demo's grip (the headline), then the oracle's own closing
+        for grip in GRIPS:  # the demo's grip (the headline), the oracle's own closing, the target grasps themselves
             lift = liftability(ds, steps=cfg.lift_steps, max_demos=cfg.max_demos or None, grip=grip)
-            tag = "" if grip == "demo" else f"_{grip}_grip"
+            tag = {"demo": "", "oracle": "_oracle_grip", "grasp": "_target_grasp"}[grip]
             stats.update({f"liftability{tag}": round(lift.rate, 3), f"lifted_rate{tag}": round(lift.lifted_rate, 3)})
-        stats.update(liftability_demos=lift.demos, liftability_steps=lift.steps)
+            if grip == "demo":
+                stats.update(liftability_demos=lift.demos, liftability_steps=lift.steps)
+            elif grip == "grasp":
+                stats.update(liftability_target_grasp_demos=lift.demos)
     if cfg.json:
         print(json.dumps(stats, indent=2))
     else:

@@ -12,7 +12,12 @@ the goal) and `lifted` at the last step. `grip` says what the fingers do meanwhi
             none is saved): the oracle's lift and carry of the grasp the demo ends in;
   "oracle"  (`liftability_oracle_grip`) the oracle's own closing: targets ramped from the
             fingers' end pose to the scripted `CLOSED_FINGERS` over 8 steps, so a synthesized
-            grasp's finger configuration is replaced by the scripted one.
+            grasp's finger configuration is replaced by the scripted one;
+  "grasp"   (`liftability_target_grasp`, the dataset's ceiling) not the demo's end but its reset
+            state with the hand set exactly at the demo's target grasp (joints, at rest), the
+            fingers commanded the closing's `squeeze` past it: how well the target grasps
+            themselves lift, whatever the reach and the closing do (demos without a target
+            grasp, the "w/o grasp poses" ablation, are skipped).
 """
 
 from __future__ import annotations
@@ -36,7 +41,10 @@ if TYPE_CHECKING:
 #: this is about what an episode has left after a demo, kept fixed so that datasets compare.
 LIFT_STEPS = 60
 #: What the fingers do during the oracle's lift-and-carry (see the module docstring).
-GRIPS = ("demo", "oracle")
+GRIPS = ("demo", "oracle", "grasp")
+#: Flexion (rad) past the target grasp the "grasp" start commands when a dataset records no
+#: closing settings (`DemoSpec.squeeze`'s default).
+DEFAULT_SQUEEZE = 0.3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,8 +112,11 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
                 grip: str = "demo") -> Liftability:
     """Run the oracle's close-lift-carry from the end state of each of the first `max_demos`
     demos of `ds` (None: all) for `steps` control steps, the fingers as `grip` says (see the
-    module docstring)."""
+    module docstring; "grasp" starts from the reset state with the hand at the target grasp)."""
+    import torch
+
     from ilad_bench.demos.dataset import state_at
+    from ilad_bench.demos.generate import closing_targets
     from ilad_bench.demos.sim import make_task_env
     from ilad_bench.errors import unknown_choice
     from ilad_bench.tasks.agents import floating_allegro as fa
@@ -134,15 +145,25 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
         u = env.unwrapped
         policy = RelocateOracle(oracle, control_mode=mode, start="close")
         hand = state_slices()["hand_qpos"]
+        squeeze = float((ds.meta.get("closing") or {}).get("squeeze", DEFAULT_SQUEEZE))
         with h5py.File(ds.path, "r") as f:
             for ep in eps:
                 g = f[f"traj_{ep['episode_id']}"]
+                target = np.asarray(g["target_qpos"], dtype=np.float32) if "target_qpos" in g else np.full(22, np.nan, np.float32)
+                if grip == "grasp" and not np.isfinite(target).all():
+                    continue  # no target grasp (the "w/o grasp poses" ablation)
                 env.reset(seed=ep["episode_seed"])
-                state = state_at(g["env_states"], -1)
+                state = state_at(g["env_states"], 0 if grip == "grasp" else -1)
+                if grip == "grasp":
+                    state = hand_at(state, u.agent.robot.name, target)
                 u.set_state_dict(state)
                 obs = suite_obs(u.get_obs())
                 policy.reset()
-                held = _finger_command(state, obs["state"][:, hand][:, 6:]) if grip == "demo" else None
+                held = None
+                if grip == "demo":
+                    held = _finger_command(state, obs["state"][:, hand][:, 6:])
+                elif grip == "grasp":
+                    held = torch.as_tensor(closing_targets(target, squeeze)[1]).reshape(1, -1)
                 info: dict = {}
                 for _ in range(steps):
                     if held is None:
@@ -159,6 +180,25 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
     finally:
         env.close()
     return Liftability(steps, grip, success, lifted)
+
+
+def hand_at(state: dict, robot: str, qpos: np.ndarray) -> dict:
+    """A copy of the env state `state` with the articulation `robot` (the hand) at joints `qpos`
+    (22,), at rest, and the v2 finger controller's last command at its finger joints."""
+    import torch
+
+    out = dict(state)
+    arts = dict(out["articulations"])
+    a = arts[robot].clone()
+    dof = len(qpos)
+    if a.shape[-1] != 13 + 2 * dof:
+        raise IladBenchError(f"the state of {robot} has {a.shape[-1]} values, not 13 + 2 x {dof} (root pose and velocity, qpos, qvel)")
+    a[..., 13:13 + dof] = torch.as_tensor(qpos, dtype=a.dtype)  # [root pose 7, root velocity 6, qpos, qvel]
+    a[..., 13 + dof:] = 0
+    arts[robot] = a
+    out["articulations"] = arts
+    out["controller"] = {"fingers": {"command": torch.as_tensor(qpos[6:], dtype=torch.float32).reshape(1, -1)}}
+    return out
 
 
 def _finger_command(state: dict, fingers: "torch.Tensor") -> "torch.Tensor":
