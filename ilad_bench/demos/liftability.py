@@ -42,9 +42,6 @@ if TYPE_CHECKING:
 LIFT_STEPS = 60
 #: What the fingers do during the oracle's lift-and-carry (see the module docstring).
 GRIPS = ("demo", "oracle", "grasp")
-#: Flexion (rad) past the target grasp the "grasp" start commands when a dataset records no
-#: closing settings (`DemoSpec.squeeze`'s default).
-DEFAULT_SQUEEZE = 0.3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,7 +68,7 @@ def demo_ends(ds: Dataset) -> list[DemoEnd]:
         for ep in ds.episodes:
             g = f[f"traj_{ep['episode_id']}"]
             last = np.asarray(g["obs/state"][-1])
-            target = np.asarray(g["target_qpos"]) if "target_qpos" in g else np.full(22, np.nan)
+            target = _target_qpos(g)
             fingers = last[sl["hand_qpos"]][6:]
             err = float(np.abs(fingers - target[6:]).mean()) if np.isfinite(target).all() else None
             touching = bool(g["touching"][-1]) if "touching" in g else None
@@ -116,7 +113,7 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
     import torch
 
     from ilad_bench.demos.dataset import state_at
-    from ilad_bench.demos.generate import closing_targets
+    from ilad_bench.demos.generate import DemoSpec, closing_targets
     from ilad_bench.demos.sim import make_task_env
     from ilad_bench.errors import unknown_choice
     from ilad_bench.tasks.agents import floating_allegro as fa
@@ -145,11 +142,12 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
         u = env.unwrapped
         policy = RelocateOracle(oracle, control_mode=mode, start="close")
         hand = state_slices()["hand_qpos"]
-        squeeze = float((ds.meta.get("closing") or {}).get("squeeze", DEFAULT_SQUEEZE))
+        # the dataset's own squeeze; DemoSpec's default for datasets made before the closing phase
+        squeeze = float((ds.meta.get("closing") or {}).get("squeeze", DemoSpec.__dataclass_fields__["squeeze"].default))
         with h5py.File(ds.path, "r") as f:
             for ep in eps:
                 g = f[f"traj_{ep['episode_id']}"]
-                target = np.asarray(g["target_qpos"], dtype=np.float32) if "target_qpos" in g else np.full(22, np.nan, np.float32)
+                target = _target_qpos(g)
                 if grip == "grasp" and not np.isfinite(target).all():
                     continue  # no target grasp (the "w/o grasp poses" ablation)
                 env.reset(seed=ep["episode_seed"])
@@ -180,6 +178,12 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
     finally:
         env.close()
     return Liftability(steps, grip, success, lifted)
+
+
+def _target_qpos(g: h5py.Group) -> np.ndarray:
+    """(22,) float32 target grasp joints of a demo's group; NaN where it has none (the "w/o
+    grasp poses" ablation, or a dataset that does not record it)."""
+    return np.asarray(g["target_qpos"], dtype=np.float32) if "target_qpos" in g else np.full(22, np.nan, np.float32)
 
 
 def hand_at(state: dict, robot: str, qpos: np.ndarray) -> dict:
