@@ -80,10 +80,18 @@ class OracleConfig:
     finger controller applies the same cap itself (`FINGER_MAX_LEAD`), so the default is off."""
     lift_steps: int = 10
     """Most control steps of the lift (it ends early once the object is `lift` / 2 up)."""
+    carry_speed: float = 0.01
+    """Largest palm translation (m) per control step in the lift and the carry (0: no cap but the
+    interface's own, 2 cm per axis, up to 0.7 m/s at 20 Hz). A held object slips out of a hand
+    that moves off at full speed: measured (session 22, 20 train episodes, no noise) 0 / 0.0075 /
+    0.01 / 0.015: bottle 0.65 / 0.80 / 0.85 / 0.70, mug 0.70 / 0.70 / 0.90 / 0.85, can 0.70 /
+    0.85 / 0.80 / 0.80, remote 0.50 / 0.70 / 0.55 / 0.55, camera 1.00 at 0 and 0.01."""
     mode: str = "auto"
     """"top", "side", or "auto" (top for flat lying objects, side for the rest; see flat_thickness)."""
 
     def __post_init__(self) -> None:
+        if not self.carry_speed >= 0:
+            raise IladBenchError(f"oracle carry_speed={self.carry_speed}: give a speed >= 0 (m per step; 0: no cap)")
         if self.mode not in ("auto", "top", "side"):
             raise unknown_choice("oracle mode", self.mode, ("auto", "top", "side"))
         for name in ("approach_steps", "descend_steps", "close_steps", "close_ramp", "lift_steps"):
@@ -214,6 +222,11 @@ class RelocateOracle:
         base = torch.where((phase == _APPROACH)[:, None], p["pre"], p["grasp"])
         base = torch.where((phase == _LIFT)[:, None], lifted, base)
         base = torch.where((phase == _CARRY)[:, None], base_t + (goal - obj), base)
+        if cfg.carry_speed > 0:  # lift and carry at most `carry_speed` m per step
+            step = base - base_t
+            norm = step.norm(dim=1, keepdim=True).clamp(min=1e-9)
+            capped = base_t + step * (norm.clamp(max=cfg.carry_speed) / norm)
+            base = torch.where((phase >= _LIFT)[:, None], capped, base)
         # closing: finger targets ramp from open to closed over `close_ramp` steps, then stay closed
         frac = torch.where(phase > _CLOSE, torch.ones(len(t)), ((t + 1).float() / max(cfg.close_ramp, 1)).clamp(max=1.0))
         frac = torch.where(phase < _CLOSE, torch.zeros(len(t)), frac)

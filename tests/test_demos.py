@@ -349,6 +349,36 @@ def test_rrt_finds_path_around_obstacle():
     assert k == 1 and np.allclose(a, 0.5)
 
 
+def test_grasp_trials_choose_a_grasp_that_lifts(smoke):
+    """`DemoSpec.grasp_trials`: before the reach, feasible grasps are tried in the task (the
+    oracle's lift-and-carry from the hand set at each); the target is the first that succeeds
+    in every trial, else the one with the most successes. Same attempt, same choice."""
+    from ilad_bench.demos import load_dataset
+    from ilad_bench.demos.generate import DemoSpec, DemoWorker
+
+    ep = load_dataset(smoke["path"]).episodes[0]
+    trials = 2
+    w = DemoWorker(DemoSpec(CATEGORY, 2, profile="smoke", grasp_trials=trials))
+    try:
+        parts = smoke["folder"] / "grasp-trials"
+        recs = [w.attempt(ep["attempt"], parts) for _ in range(2)]
+    finally:
+        w.close()
+    first, again = recs
+    assert first["status"] == "ok", first
+    checks = first["grasp_checks"]
+    assert checks and len({i for i, _ in checks}) == len(checks)  # each grasp tried once
+    assert all(0 <= wins <= trials for _, wins in checks)
+    wins = [n for _, n in checks]
+    if trials in wins:  # the first that succeeds every time ends the search
+        assert wins.index(trials) == len(checks) - 1 and first["grasp_index"] == checks[-1][0]
+    else:  # none did: the most successes, the earlier on a tie
+        assert first["grasp_index"] == checks[wins.index(max(wins))][0]
+    assert again["grasp_checks"] == checks and again["grasp_index"] == first["grasp_index"]
+    part = json.loads((parts / f"attempt-{ep['attempt']:05d}.json").read_text())["episodes"][0]
+    assert part["grasp_index"] == first["grasp_index"] and part["grasp_wins"] == dict(map(tuple, checks))[first["grasp_index"]]
+
+
 def test_spec_validation():
     from ilad_bench.demos.generate import DemoSpec
 
@@ -398,9 +428,14 @@ def test_spec_validation():
     both = DemoSpec(CATEGORY, 2, profile="smoke", lam=100.0, reach_open=0.5, base_weight=10.0)
     assert both.name == "bottle-train-cem-bw10-lam100-open0.5-2"
     for kw, match in (({"lam": -1.0}, "lam"), ({"reach_open": 3.0}, "reach-open"), ({"base_weight": -1.0}, "base-weight"),
-                      ({"reach_open": 0.5, "grasp_pose": False}, "no-grasp-pose"), ({"base_weight": 1.0, "planner": "rrt"}, "planner cem")):
+                      ({"reach_open": 0.5, "grasp_pose": False}, "no-grasp-pose"), ({"base_weight": 1.0, "planner": "rrt"}, "planner cem"),
+                      ({"grasp_trials": -1}, "grasp-trials"), ({"grasp_trials": 2, "grasp_pose": False}, "grasp-trials.*no-grasp-pose")):
         with pytest.raises(IladBenchError, match=match):
             DemoSpec(CATEGORY, 2, **kw)
+    # the target-grasp test: off (0), the earlier key; on, its own key and name
+    tested = DemoSpec(CATEGORY, 2, profile="smoke", grasp_trials=3)
+    assert "grasp_trials" not in plain.config()["spec"] and tested.config()["spec"]["grasp_trials"] == 3
+    assert tested.name == "bottle-train-cem-gt3-2"
 
 
 def test_pregrasp_keypoints_open_the_fingers_and_keep_the_palm():

@@ -64,6 +64,34 @@ def test_oracle_refuses_unknown_control_mode() -> None:
         RelocateOracle(control_mode="pd_ee_delta_pose")
 
 
+def test_oracle_caps_its_lift_and_carry_speed() -> None:
+    """`OracleConfig.carry_speed`: once lifting, the palm's target lies at most that far from
+    where the palm is (0: the interface's own bound); earlier phases are not capped."""
+    with pytest.raises(IladBenchError, match="carry_speed"):
+        OracleConfig(carry_speed=-0.01)
+    from ilad_bench.tasks.oracle import _CARRY, _CLOSE, _LIFT
+    from ilad_bench.tasks.relocate import STATE_LAYOUT, state_slices
+
+    sl = state_slices()
+    state = torch.zeros(3, sum(n for _, n in STATE_LAYOUT))
+    state[:, sl["hand_qpos"]][:, 6:] = 0.1
+    state[:, sl["hand_qvel"]] = 0.5  # not a reset configuration
+    state[:, sl["object_pose"]] = torch.tensor([0.0, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0])
+    state[:, sl["goal_pos"]] = torch.tensor([0.3, -0.2, 0.25])  # far: an uncapped step is the whole way
+    obs = {"state": state, "object_pointcloud": _box_surface(torch.tensor([0.03, 0.03, 0.08])).expand(3, -1, -1) + torch.tensor([0, 0, 0.1])}
+    for speed in (0.0, 0.01):
+        oracle = RelocateOracle(OracleConfig(carry_speed=speed), start="close")
+        oracle.targets(obs)  # plans: the base held where it is, phase close
+        oracle.plan["phase"] = torch.tensor([_CLOSE, _LIFT, _CARRY])
+        oracle.plan["t"] = torch.zeros(3, dtype=torch.long)
+        step = (oracle.targets(obs)[:, :3] - state[:, sl["hand_qpos"]][:, :3]).norm(dim=1)
+        assert float(step[0]) == pytest.approx(0.0, abs=1e-6)  # closing: the palm held
+        if speed:
+            assert torch.allclose(step[1:], torch.full((2,), speed), atol=1e-6)
+        else:  # the lift's 8 cm, the carry's goal - object
+            assert float(step[1]) == pytest.approx(0.08, abs=1e-5) and float(step[2]) > 0.3
+
+
 def test_noisy_agent_is_seeded_and_clipped() -> None:
     class Const:
         def act(self, obs: dict, deterministic: bool = True) -> torch.Tensor:

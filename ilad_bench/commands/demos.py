@@ -61,6 +61,8 @@ class Generate:
     """Plan the reach toward the target grasp with its flexion joints this much (rad) more open (a pre-grasp); the closing phase closes them (0: the paper's target)."""
     base_weight: float = 0.0
     """Weight of an extra CEM cost term on the palm's pose (the base keypoints; 0: the paper's objective)."""
+    grasp_trials: int = 0
+    """Test each attempt's target grasp in the task first: the oracle lifts and carries from the hand set at the grasp, this many times (offset by 5 mm / 0.07 rad after the first); the first grasp that succeeds every time is planned toward (0: no test, the paper)."""
 
 
 @dataclasses.dataclass
@@ -102,7 +104,8 @@ def run_generate(cfg: Generate) -> int:
     from ilad_bench.demos.generate import DemoSpec, generate
 
     spec = DemoSpec(cfg.category, cfg.num, cfg.planner, not cfg.no_grasp_pose, cfg.delta, cfg.profile, cfg.split, cfg.seed,
-                    tuple(cfg.objects), cfg.backend, cfg.execute, cfg.close_steps, cfg.hold_steps, cfg.squeeze, cfg.lam, cfg.reach_open, cfg.base_weight)
+                    tuple(cfg.objects), cfg.backend, cfg.execute, cfg.close_steps, cfg.hold_steps, cfg.squeeze, cfg.lam, cfg.reach_open, cfg.base_weight,
+                    cfg.grasp_trials)
     print(generate(spec, out=cfg.out, workers=cfg.workers, progress=True))
     return 0
 

@@ -38,6 +38,7 @@ def ensure_demos(
     lam: float = PAPER_LAMBDA,
     reach_open: float = 0.0,
     base_weight: float = 0.0,
+    grasp_trials: int = 0,
 ) -> Path:
     """Return the path of the dataset `{category}-{split}-{planner label}-{num}` (.h5), making it
     first if missing; an interrupted generation resumes where it stopped. `profile` is a demo
@@ -45,12 +46,13 @@ def ensure_demos(
     objects (default: the profile's first objects of the split); `backend` where the CEM candidates
     are simulated (physx_cpu, or physx_cuda: batched on the GPU); `execute` what CEM-MPC executes
     ("best": the lowest-cost sample, "mean": the refit elite mean; see `ilad_bench.demos.cem`);
-    `lam`, `reach_open` and `base_weight` the reach's objective (`generate.DemoSpec`)."""
+    `lam`, `reach_open` and `base_weight` the reach's objective, `grasp_trials` the test of the
+    target grasp in the task before the reach (`generate.DemoSpec`)."""
     from ilad_bench.demos.generate import DemoSpec, generate
 
     spec = DemoSpec(category, int(num), planner, bool(grasp_pose), float(delta), profile, split, int(seed),
                     tuple(object_ids or ()), backend, execute, lam=float(lam), reach_open=float(reach_open),
-                    base_weight=float(base_weight))
+                    base_weight=float(base_weight), grasp_trials=int(grasp_trials))
     return generate(spec, out=out, workers=workers, progress=progress)
 
 

@@ -49,6 +49,11 @@ BACKENDS = ("physx_cpu", "physx_cuda")
 #: Rollout simulators of the physx_cpu backend: lean (`sim.CPURolloutSim`) or ManiSkill's full
 #: control step (`sim.StepActionRolloutSim`, the reference; for timing).
 CPU_ROLLOUTS = ("lean", "step-action")
+#: The hand offsets of the target-grasp test's trials after the first (`DemoSpec.grasp_trials`):
+#: the palm moved 5 mm in a random direction and each base rotation joint by +-0.07 rad, about
+#: the closing's error at the grasp (docs/demos.md, "Demo end: closed grasp").
+CHECK_OFFSET_M = 0.005
+CHECK_OFFSET_RAD = 0.07
 
 
 @dataclasses.dataclass
@@ -129,6 +134,12 @@ class DemoSpec:
     base_weight: float = 0.0
     """Weight of an extra cost term on the base keypoints (palm pose) in the reach (0: the paper's
     objective); delta then bounds the sum of both terms. See `cem.grasp_cost`."""
+    grasp_trials: int = 0
+    """Test the target grasp in the task before planning toward it (0: no test, the paper): the
+    object's feasible grasps in random order, each tried `grasp_trials` times (the hand set at
+    the grasp in the reset state, then offset by `CHECK_OFFSET_M` / `CHECK_OFFSET_RAD`), the
+    oracle's lift-and-carry from there; the first grasp that succeeds every time is the target,
+    else the one that succeeded most often (`DemoWorker._checked_grasp`)."""
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -156,6 +167,9 @@ class DemoSpec:
             raise IladBenchError("--reach-open opens the target grasp's fingers; it cannot be combined with --no-grasp-pose")
         if self.base_weight and not (self.grasp_pose and self.planner == "cem"):
             raise IladBenchError("--base-weight weights the CEM grasp objective; use it with --planner cem and grasp poses")
+        if self.grasp_trials < 0 or (self.grasp_trials and not self.grasp_pose):
+            raise IladBenchError(f"--grasp-trials must be 0 or more and needs grasp poses (got {self.grasp_trials}"
+                                 f"{', --no-grasp-pose' if not self.grasp_pose else ''})")
         if not 0 <= self.squeeze <= 1.0:
             raise IladBenchError(f"--squeeze must lie in [0, 1] rad (got {self.squeeze})")
         get_profile(self.profile)
@@ -177,6 +191,7 @@ class DemoSpec:
         s += "" if not self.base_weight else f"-bw{self.base_weight:g}"
         s += "" if math.isclose(self.lam, LAMBDA) else f"-lam{self.lam:g}"
         s += "" if not self.reach_open else f"-open{self.reach_open:g}"
+        s += "" if not self.grasp_trials else f"-gt{self.grasp_trials}"
         return s + ("" if math.isclose(self.delta, PAPER_DELTA) else f"-d{self.delta:g}")
 
     @property
@@ -196,7 +211,8 @@ class DemoSpec:
         # recorded under one mean something else under the other. v1 keys stay as they were.
         if INTERFACE_VERSION[CONTROL_MODE] != 1:
             physics["interface"] = interface_key(CONTROL_MODE)
-        spec = without_new_defaults(dataclasses.asdict(self), {"backend": "physx_cpu", "execute": "best", "base_weight": 0.0, "reach_open": 0.0, "lam": LAMBDA})
+        spec = without_new_defaults(dataclasses.asdict(self), {"backend": "physx_cpu", "execute": "best", "base_weight": 0.0, "reach_open": 0.0, "lam": LAMBDA,
+                                                                 "grasp_trials": 0})
         if not self.closes:  # no closing phase: the key of the datasets made before it existed
             for key in CLOSING_KEYS:
                 del spec[key]
@@ -368,6 +384,8 @@ class DemoWorker:
 
         spec = self.spec
         self.env = rollout_sims.make_task_env(spec.category, self.ids, spec.split)
+        # the env the target grasps are tested in (`_checked_grasp`), apart from the executing one
+        self.check_env = rollout_sims.make_task_env(spec.category, self.ids, spec.split) if spec.grasp_trials else None
         if spec.backend == "physx_cuda":
             self.sim = rollout_sims.GPURolloutSim(self.env, self.cem_cfg.samples)
         else:
@@ -435,6 +453,7 @@ class DemoWorker:
         u = self.env.unwrapped
         asset = u.assets[int(u.asset_idx[0])]
         rec: dict[str, Any] = {"attempt": index, "seed": seed, "object_id": asset.object_id}
+        self.grasp_checks: list[tuple[int, int]] = []
         t_grasp = time.perf_counter()
         target = self._target(asset, seed, rng, obs)
         if isinstance(target, str):
@@ -455,6 +474,8 @@ class DemoWorker:
         rec.update(cost=c, steps=len(ep.actions), reach_steps=reach_steps, end_cost=end_cost, object_displacement=disp,
                    max_object_displacement=max_disp, seconds=time.perf_counter() - t0, plan_seconds=self.sim.seconds,
                    grasp_seconds=t_grasp, grasp_index=grasp_index)
+        if self.spec.grasp_trials:  # the target-grasp test: (grasp, successes) in the order tried
+            rec["grasp_checks"] = [list(c) for c in self.grasp_checks]
         if c >= self.spec.delta:
             return dict(rec, status="failed", reason=f"cost {c:.4f} still above delta {self.spec.delta} after {len(ep.actions)} steps")
         if not ep.actions:
@@ -468,6 +489,7 @@ class DemoWorker:
             "fail": ep.fail[-1],
             "object_id": asset.object_id,
             "grasp_index": grasp_index,
+            **({"grasp_wins": dict(self.grasp_checks)[grasp_index]} if self.spec.grasp_trials else {}),
             "target_qpos": target_q.tolist(),
             "final_cost": c,
             "reach_steps": reach_steps,
@@ -513,7 +535,10 @@ class DemoWorker:
         feasible = np.flatnonzero(ok.numpy())
         if len(feasible) == 0:
             return f"unreachable: none of the {len(g)} grasps of {asset.object_id} clears the table in this pose"
-        grasp_index = int(rng.choice(feasible))
+        if self.spec.grasp_trials:
+            grasp_index, self.grasp_checks = self._checked_grasp(q22, feasible, seed, rng)
+        else:
+            grasp_index = int(rng.choice(feasible))
         target_q = q22[grasp_index].numpy().astype(np.float32)
         if self.spec.reach_open:
             root = u.agent.robot.pose.raw_pose[0, :3].cpu().float()
@@ -521,6 +546,45 @@ class DemoWorker:
         else:
             target_kp = kp[grasp_index]
         return target_q, grasp_index, grasp_cost(target_kp, p1, self.cem_cfg.lam, self.spec.base_weight), obs, p1
+
+    def _checked_grasp(self, q22: torch.Tensor, feasible: np.ndarray, seed: int,
+                       rng: np.random.Generator) -> tuple[int, list[tuple[int, int]]]:
+        """The target grasp by a test in the task (`DemoSpec.grasp_trials`): in the check env,
+        reset like the executing env, the hand is set at a feasible grasp (`liftability.hand_at`;
+        trial 0 exactly, the others offset by `CHECK_OFFSET_M` in a random direction and
+        +-`CHECK_OFFSET_RAD` on each base rotation joint, the closing's typical error), the
+        fingers commanded `squeeze` past it, and the oracle lifts and carries for `LIFT_STEPS`.
+        Grasps are tried in an order drawn from `rng`; the first that succeeds in every trial is
+        returned, else the one with the most successes (the earlier on a tie). Also returns the
+        tested grasps in order with their successes (a grasp's trials stop at its first failure)."""
+        from ilad_bench.demos.liftability import LIFT_STEPS, hand_at, oracle_lift
+        from ilad_bench.tasks.oracle import RelocateOracle
+
+        env, u = self.check_env, self.check_env.unwrapped
+        env.reset(seed=seed)
+        reset_state = self.env.unwrapped.get_state_dict()
+        policy = RelocateOracle(control_mode=CONTROL_MODE, start="close")
+        best, best_wins, checks = -1, -1, []
+        for i in rng.permutation(feasible):
+            q = q22[int(i)].numpy().astype(np.float32)
+            held = torch.as_tensor(closing_targets(q, self.spec.squeeze)[1]).reshape(1, -1)
+            wins = 0
+            for trial in range(self.spec.grasp_trials):
+                qt = q.copy()
+                if trial:
+                    d = rng.normal(size=3)
+                    qt[:3] += CHECK_OFFSET_M * d / np.linalg.norm(d)
+                    qt[3:6] += rng.choice([-CHECK_OFFSET_RAD, CHECK_OFFSET_RAD], 3)
+                state = hand_at(reset_state, u.agent.robot.name, qt)
+                if not oracle_lift(env, policy, state, held, LIFT_STEPS, CONTROL_MODE)[0]:
+                    break
+                wins += 1
+            checks.append((int(i), wins))
+            if wins == self.spec.grasp_trials:
+                return int(i), checks
+            if wins > best_wins:
+                best, best_wins = int(i), wins
+        return best, checks
 
     def _cost_now(self, cost: Callable) -> float:
         """The planning cost of the current state (keypoints and object position)."""
@@ -630,8 +694,9 @@ class DemoWorker:
     def close(self) -> None:
         """Close the executing and the planning environments."""
         self.env.close()
-        if self.plan_env is not None:
-            self.plan_env.close()
+        for env in (self.plan_env, self.check_env):
+            if env is not None:
+                env.close()
         if hasattr(self.sim, "close"):
             self.sim.close()
 

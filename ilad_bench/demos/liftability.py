@@ -116,10 +116,7 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
     from ilad_bench.demos.generate import DemoSpec, closing_targets
     from ilad_bench.demos.sim import make_task_env
     from ilad_bench.errors import unknown_choice
-    from ilad_bench.tasks.agents import floating_allegro as fa
     from ilad_bench.tasks.oracle import RelocateOracle
-    from ilad_bench.tasks.relocate import state_slices
-    from ilad_bench.tasks.vec_env import suite_obs
 
     if grip not in GRIPS:
         raise unknown_choice("liftability grip", grip, GRIPS)
@@ -141,7 +138,6 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
     try:
         u = env.unwrapped
         policy = RelocateOracle(oracle, control_mode=mode, start="close")
-        hand = state_slices()["hand_qpos"]
         # the dataset's own squeeze; DemoSpec's default for datasets made before the closing phase
         squeeze = float((ds.meta.get("closing") or {}).get("squeeze", DemoSpec.__dataclass_fields__["squeeze"].default))
         with h5py.File(ds.path, "r") as f:
@@ -154,30 +150,45 @@ def liftability(ds: Dataset, steps: int = LIFT_STEPS, max_demos: int | None = No
                 state = state_at(g["env_states"], 0 if grip == "grasp" else -1)
                 if grip == "grasp":
                     state = hand_at(state, u.agent.robot.name, target)
-                u.set_state_dict(state)
-                obs = suite_obs(u.get_obs())
-                policy.reset()
                 held = None
                 if grip == "demo":
-                    held = _finger_command(state, obs["state"][:, hand][:, 6:])
+                    held = _finger_command(state, u.agent.robot.name)
                 elif grip == "grasp":
                     held = torch.as_tensor(closing_targets(target, squeeze)[1]).reshape(1, -1)
-                info: dict = {}
-                for _ in range(steps):
-                    if held is None:
-                        action = policy.act(obs)
-                    else:
-                        target = policy.targets(obs)
-                        target[:, 6:] = held
-                        action = fa.joint_targets_to_action(target, obs["state"][:, hand].float().cpu(), mode)
-                    obs, _, terminated, _, info = env.step(action)
-                    if bool(terminated[0]):  # the task's fail (blow-up): no success
-                        break
-                success.append(bool(info["success"][0]) and not bool(info["fail"][0]))
-                lifted.append(bool(info["lifted"][0]))
+                ok, up = oracle_lift(env, policy, state, held, steps, mode)
+                success.append(ok)
+                lifted.append(up)
     finally:
         env.close()
     return Liftability(steps, grip, success, lifted)
+
+
+def oracle_lift(env, policy, state: dict, held: "torch.Tensor | None", steps: int, mode: str) -> tuple[bool, bool]:
+    """Restore `state` into the task env `env` (reset to the same episode beforehand) and run the
+    oracle `policy` (a `RelocateOracle`) for `steps` control steps, the finger targets held at
+    `held` (1, 16) or the oracle's own where None. Returns (success, lifted) at the last step;
+    the task's fail (a blow-up) ends the run without success."""
+    from ilad_bench.tasks.agents import floating_allegro as fa
+    from ilad_bench.tasks.relocate import state_slices
+    from ilad_bench.tasks.vec_env import suite_obs
+
+    u = env.unwrapped
+    hand = state_slices()["hand_qpos"]
+    u.set_state_dict(state)
+    obs = suite_obs(u.get_obs())
+    policy.reset()
+    info: dict = {}
+    for _ in range(steps):
+        if held is None:
+            action = policy.act(obs)
+        else:
+            target = policy.targets(obs)
+            target[:, 6:] = held
+            action = fa.joint_targets_to_action(target, obs["state"][:, hand].float().cpu(), mode)
+        obs, _, terminated, _, info = env.step(action)
+        if bool(terminated[0]):
+            break
+    return bool(info["success"][0]) and not bool(info["fail"][0]), bool(info["lifted"][0])
 
 
 def _target_qpos(g: h5py.Group) -> np.ndarray:
@@ -205,7 +216,10 @@ def hand_at(state: dict, robot: str, qpos: np.ndarray) -> dict:
     return out
 
 
-def _finger_command(state: dict, fingers: "torch.Tensor") -> "torch.Tensor":
-    """(1, 16) the fingers' last drive command saved in `state` (v2), else their positions."""
+def _finger_command(state: dict, robot: str) -> "torch.Tensor":
+    """(1, 16) the fingers' last drive command saved in `state` (v2), else the finger joints of
+    the articulation `robot` in it (its row: root pose 7, root velocity 6, qpos 22, qvel 22)."""
     saved = state.get("controller", {}).get("fingers", {}).get("command")
-    return (saved if saved is not None else fingers).reshape(1, -1).float().cpu().clone()
+    if saved is None:
+        saved = state["articulations"][robot][..., 13 + 6:13 + 22]
+    return saved.reshape(1, -1).float().cpu().clone()

@@ -17,7 +17,7 @@ RESULT_FILE = "eval_test.json"
 
 #: Settings added after results existed, with the value every earlier run had: left out of the
 #: hashes at that value, so earlier run folders and leaderboard rows keep theirs.
-NEW_DEFAULTS = {"demos": {"execute": "best", "lam": PAPER_LAMBDA, "reach_open": 0.0, "base_weight": 0.0}}
+NEW_DEFAULTS = {"demos": {"execute": "best", "lam": PAPER_LAMBDA, "reach_open": 0.0, "base_weight": 0.0, "grasp_trials": 0}}
 
 
 def slug(text: str) -> str:
