@@ -15,7 +15,8 @@ Per environment, phases advance on measured conditions with step caps:
             fingers, `depth` m below it across the palm);
   close     fingers to `CLOSED_FINGERS` (past the contact, so the drives press), palm held;
   lift      palm `lift` m up;
-  carry     every step the base moves by goal - object (closed loop), fingers held closed.
+  carry     every step the base moves by goal - object (closed loop), fingers held closed;
+            lift and carry move the palm at most `carry_speed` m per step.
 The grasp ("top" across a flat lying object's long axis, "side" around anything thicker, upright
 or lying: measured per category, `tests/test_oracle.py`) is planned
 once per episode, from the first observation. A new episode is recognised by the hand's

@@ -3,6 +3,7 @@ ablation flags, resume."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 
@@ -436,6 +437,10 @@ def test_spec_validation():
     tested = DemoSpec(CATEGORY, 2, profile="smoke", grasp_trials=3)
     assert "grasp_trials" not in plain.config()["spec"] and tested.config()["spec"]["grasp_trials"] == 3
     assert tested.name == "bottle-train-cem-gt3-2"
+    from ilad_bench.tasks.oracle import OracleConfig
+
+    # the test's judge is in the key: an oracle changed since chooses other grasps
+    assert "grasp_test" not in plain.config() and tested.config()["grasp_test"]["oracle"] == dataclasses.asdict(OracleConfig())
 
 
 def test_pregrasp_keypoints_open_the_fingers_and_keep_the_palm():

@@ -224,8 +224,15 @@ class DemoSpec:
         # for any number of workers or interruptions. v2 datasets depended on both.
         # Torch's CPU kernels, where they are not the pinned AVX2 ones: other kernels plan other
         # demos from the same settings (docs/demos.md), so their datasets are kept apart.
-        return {"spec": spec, "profile": profile, "object_ids": self.object_ids(), "physics": physics,
-                "grasp_library": LIBRARY_VERSION, "v": DEMO_KEY_VERSION, **kernel_key()}
+        out = {"spec": spec, "profile": profile, "object_ids": self.object_ids(), "physics": physics,
+               "grasp_library": LIBRARY_VERSION, "v": DEMO_KEY_VERSION, **kernel_key()}
+        if self.grasp_trials:  # the grasp test's judge: another oracle chooses other grasps
+            from ilad_bench.demos.liftability import LIFT_STEPS
+            from ilad_bench.tasks.oracle import OracleConfig
+
+            out["grasp_test"] = {"oracle": dataclasses.asdict(OracleConfig()), "steps": LIFT_STEPS,
+                                 "offset": [CHECK_OFFSET_M, CHECK_OFFSET_RAD]}
+        return out
 
     def object_ids(self) -> list[str]:
         """The objects demos are made on."""
