@@ -252,7 +252,7 @@ def test_hand_at_sets_the_target_grasp_in_the_reset_state(smoke):
     finger controller's command) at the target grasp, at rest; the object where it lay."""
     from ilad_bench.demos import load_dataset
     from ilad_bench.demos.dataset import state_at
-    from ilad_bench.demos.liftability import hand_at
+    from ilad_bench.demos.lift import hand_at
     from ilad_bench.demos.sim import make_task_env
 
     ds = load_dataset(smoke["path"])

@@ -227,7 +227,7 @@ class DemoSpec:
         out = {"spec": spec, "profile": profile, "object_ids": self.object_ids(), "physics": physics,
                "grasp_library": LIBRARY_VERSION, "v": DEMO_KEY_VERSION, **kernel_key()}
         if self.grasp_trials:  # the grasp test's judge: another oracle chooses other grasps
-            from ilad_bench.demos.liftability import LIFT_STEPS
+            from ilad_bench.demos.lift import LIFT_STEPS
             from ilad_bench.tasks.oracle import OracleConfig
 
             out["grasp_test"] = {"oracle": dataclasses.asdict(OracleConfig()), "steps": LIFT_STEPS,
@@ -557,14 +557,14 @@ class DemoWorker:
     def _checked_grasp(self, q22: torch.Tensor, feasible: np.ndarray, seed: int,
                        rng: np.random.Generator) -> tuple[int, list[tuple[int, int]]]:
         """The target grasp by a test in the task (`DemoSpec.grasp_trials`): in the check env,
-        reset like the executing env, the hand is set at a feasible grasp (`liftability.hand_at`;
+        reset like the executing env, the hand is set at a feasible grasp (`lift.hand_at`;
         trial 0 exactly, the others offset by `CHECK_OFFSET_M` in a random direction and
         +-`CHECK_OFFSET_RAD` on each base rotation joint, the closing's typical error), the
         fingers commanded `squeeze` past it, and the oracle lifts and carries for `LIFT_STEPS`.
         Grasps are tried in an order drawn from `rng`; the first that succeeds in every trial is
         returned, else the one with the most successes (the earlier on a tie). Also returns the
         tested grasps in order with their successes (a grasp's trials stop at its first failure)."""
-        from ilad_bench.demos.liftability import LIFT_STEPS, hand_at, oracle_lift
+        from ilad_bench.demos.lift import LIFT_STEPS, hand_at, oracle_lift
         from ilad_bench.tasks.oracle import RelocateOracle
 
         env, u = self.check_env, self.check_env.unwrapped
