@@ -48,6 +48,14 @@ def oracle_lift(env, policy, state: dict, held: "torch.Tensor | None", steps: in
     return bool(info["success"][0]) and not bool(info["fail"][0]), bool(info["lifted"][0])
 
 
+def qpos_slice(row: "torch.Tensor", robot: str, dof: int) -> slice:
+    """Where the joint positions lie in an articulation's env-state `row` (ManiSkill's layout:
+    root pose 7, root velocity 6, qpos, qvel); refuses a row of another length, naming it."""
+    if row.shape[-1] != 13 + 2 * dof:
+        raise IladBenchError(f"the state of {robot} has {row.shape[-1]} values, not 13 + 2 x {dof} (root pose and velocity, qpos, qvel)")
+    return slice(13, 13 + dof)
+
+
 def hand_at(state: dict, robot: str, qpos: np.ndarray) -> dict:
     """A copy of the env state `state` with the articulation `robot` (the hand) at joints `qpos`
     (22,), at rest, and the v2 finger controller's last command at its finger joints."""
@@ -56,11 +64,9 @@ def hand_at(state: dict, robot: str, qpos: np.ndarray) -> dict:
     out = dict(state)
     arts = dict(out["articulations"])
     a = arts[robot].clone()
-    dof = len(qpos)
-    if a.shape[-1] != 13 + 2 * dof:
-        raise IladBenchError(f"the state of {robot} has {a.shape[-1]} values, not 13 + 2 x {dof} (root pose and velocity, qpos, qvel)")
-    a[..., 13:13 + dof] = torch.as_tensor(qpos, dtype=a.dtype)  # [root pose 7, root velocity 6, qpos, qvel]
-    a[..., 13 + dof:] = 0
+    q = qpos_slice(a, robot, len(qpos))
+    a[..., q] = torch.as_tensor(qpos, dtype=a.dtype)
+    a[..., q.stop:] = 0  # at rest
     arts[robot] = a
     out["articulations"] = arts
     out["controller"] = {"fingers": {"command": torch.as_tensor(qpos[6:], dtype=torch.float32).reshape(1, -1)}}

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import h5py
 import numpy as np
 
-from ilad_bench.demos.lift import LIFT_STEPS, hand_at, oracle_lift
+from ilad_bench.demos.lift import LIFT_STEPS, hand_at, oracle_lift, qpos_slice
 from ilad_bench.errors import IladBenchError
 
 if TYPE_CHECKING:
@@ -168,8 +168,9 @@ def _target_qpos(g: h5py.Group) -> np.ndarray:
 
 def _finger_command(state: dict, robot: str) -> "torch.Tensor":
     """(1, 16) the fingers' last drive command saved in `state` (v2), else the finger joints of
-    the articulation `robot` in it (its row: root pose 7, root velocity 6, qpos 22, qvel 22)."""
+    the articulation `robot` in it (the hand's 22 joints: base 6, fingers 16)."""
     saved = state.get("controller", {}).get("fingers", {}).get("command")
     if saved is None:
-        saved = state["articulations"][robot][..., 13 + 6:13 + 22]
+        row = state["articulations"][robot]
+        saved = row[..., qpos_slice(row, robot, 22)][..., 6:]
     return saved.reshape(1, -1).float().cpu().clone()
