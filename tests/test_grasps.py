@@ -14,7 +14,7 @@ from ilad_bench.demos.hand_model import (
     hand_model,
     wrist_to_float_qpos,
 )
-from ilad_bench.demos.synthesis import Grasps, SynthesisConfig, initial_poses, synthesize
+from ilad_bench.demos.synthesis import Grasps, SynthesisConfig, flat_poses, initial_poses, synthesize
 
 
 @pytest.fixture(scope="module")
@@ -102,6 +102,23 @@ def test_initial_poses_face_the_object(hand, can_sdf):
     assert float(can_sdf.query(hand.palm_face(tf))[0].min()) > 0.0  # all start outside
     spread = torch.cdist(wp, wp).mean()
     assert float(spread) > 0.08  # spread around the object
+
+
+def test_flat_resting_poses_are_approached_from_above(hand):
+    """`SynthesisConfig.flat_top_fraction`: a 2 cm thick remote-like box lying on its face is
+    flat (its height along the up axis is below `flat_height`) and every start comes from above
+    (palm normal pointing down); standing on its end it is not flat and most starts come from the
+    side (`top_fraction`)."""
+    m = trimesh.creation.box(extents=[0.18, 0.05, 0.02])
+    sdf = ObjectSDF(np.asarray(m.vertices), np.asarray(m.faces))
+    lying, standing = torch.tensor([[0.0, 0.0, 1.0]]), torch.tensor([[1.0, 0.0, 0.0]])
+    assert flat_poses(sdf, torch.cat([lying, standing]), 0.04).tolist() == [True, False]
+    assert flat_poses(sdf, lying, 0.015).tolist() == [False]  # 2 cm is not below 1.5 cm
+    cfg = SynthesisConfig(batch=64)
+    for up, top_share in ((lying, (1.0, 1.0)), (standing, (0.05, 0.5))):
+        wp, wr, q = initial_poses(hand, sdf, cfg, torch.Generator().manual_seed(0), up.expand(64, 3))
+        from_above = (hand.palm_normal(wr) @ up[0]) < -0.8  # elevation >= 1.2 rad: cos < -0.93
+        assert top_share[0] <= float(from_above.float().mean()) <= top_share[1]
 
 
 def test_synthesis_lowers_energy_and_passes(hand, can_sdf):

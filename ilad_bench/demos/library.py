@@ -22,8 +22,9 @@ from ilad_bench.errors import IladBenchError
 from ilad_bench.io import atomic_write_bytes, hash_json, sha256_file
 from ilad_bench.numerics import kernel_key
 
-#: Bump when synthesis or validation code changes what they produce.
-LIBRARY_VERSION = 1
+#: Bump when synthesis or validation code changes what they produce (2: flat resting poses are
+#: approached from above, `SynthesisConfig.flat_top_fraction`).
+LIBRARY_VERSION = 2
 
 
 @dataclasses.dataclass

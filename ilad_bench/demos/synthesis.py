@@ -33,6 +33,14 @@ class SynthesisConfig:
     """Initial Langevin noise scale; decays linearly to zero."""
     top_fraction: float = 0.25
     """Share of initial wrist poses approaching from above (the rest approach from the side)."""
+    flat_height: float = 0.04
+    """A resting pose is flat when the object's extent along the table's normal is below this (m;
+    the oracle's `flat_thickness`): a lying remote, a camera on its back."""
+    flat_top_fraction: float = 1.0
+    """Share of top approaches in a flat resting pose, in place of `top_fraction`. A hand that
+    comes from the side of a 1-3 cm thick object has no room below it; measured on 9 remote poses
+    (32 candidates each, session 23): 0.25 gives 8 valid grasps of which 4 lift in the task, 0.75
+    24 / 10, 1.0 35 / 14."""
     standoff: float = 0.03
     """Initial palm distance from the object's surface (m)."""
     max_pen: float = 0.02
@@ -89,19 +97,27 @@ def _look_rotation(normal: torch.Tensor, roll: torch.Tensor) -> torch.Tensor:
     return torch.stack([normal, y, z], dim=-1)
 
 
+def flat_poses(sdf: ObjectSDF, up: torch.Tensor, height: float) -> torch.Tensor:
+    """(B,) bool: the object's extent along each up axis `up` (B, 3) (its height on the table in
+    that resting pose, from the surface samples) is below `height` (m)."""
+    along = sdf.surface @ up.T  # (S, B)
+    return (along.amax(0) - along.amin(0)) < height
+
+
 def initial_poses(
     hand: HandModel, sdf: ObjectSDF, cfg: SynthesisConfig, gen: torch.Generator, up: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, ...]:
     """Wrist poses spread around the object, palm facing it, fingers half open: approach
     directions above the table (`up` (B, 3): the world up axis in the object frame of each
-    candidate's resting pose; default +z), `cfg.top_fraction` of them from nearly straight above,
-    aimed at random points of the object's middle, random roll about the palm normal. Returns
+    candidate's resting pose; default +z), `cfg.top_fraction` of them from nearly straight above
+    (`cfg.flat_top_fraction` where the pose is flat, `flat_poses`), aimed at random points of the object's middle, random roll about the palm normal. Returns
     (wrist_pos (B,3), wrist_rot (B,3,3), qpos (B,16))."""
     b = cfg.batch
     if up is None:
         up = torch.tensor([0.0, 0.0, 1.0]).expand(b, 3)
     lo, hi = torch.tensor(sdf.bounds[0]), torch.tensor(sdf.bounds[1])
-    top = torch.rand(b, generator=gen) < cfg.top_fraction
+    share = torch.where(flat_poses(sdf, up, cfg.flat_height), cfg.flat_top_fraction, cfg.top_fraction)
+    top = torch.rand(b, generator=gen) < share
     theta = torch.rand(b, generator=gen) * 2 * math.pi
     elev = torch.where(top, 1.2 + 0.35 * torch.rand(b, generator=gen), 0.1 + 0.8 * torch.rand(b, generator=gen))
     ref = torch.where((up[:, 2:3].abs() > 0.9), torch.tensor([1.0, 0.0, 0.0]), torch.tensor([0.0, 0.0, 1.0]))
