@@ -50,6 +50,7 @@ HARNESS_RULES: dict[tuple[str, str], dict[str, Any] | tuple[str, ...]] = {
     ("demos", "execute"): ("best", "mean"),
     ("demos", "workers"): {"integer": True, "ge": 1},
     ("demos", "grasp_trials"): {"integer": True, "ge": 0},
+    ("demos", "close_steps"): {"integer": True, "ge": 0},
     ("harness", "eval_trials"): {"integer": True, "ge": 1},
     ("harness", "eval_train_trials"): {"integer": True, "ge": 1},
     ("harness", "eval_every"): {"integer": True, "ge": 0},
@@ -59,7 +60,8 @@ HARNESS_RULES: dict[tuple[str, str], dict[str, Any] | tuple[str, ...]] = {
     ("harness", "progress_every_s"): {"gt": 0},
     ("harness", "cores_per_job"): {"integer": True, "ge": 0},
 }
-OPTIONAL_KEYS = {("task", "rollout"), ("demos", "execute"), ("demos", "grasp_trials"), ("harness", "cores_per_job")}
+OPTIONAL_KEYS = {("task", "rollout"), ("demos", "execute"), ("demos", "grasp_trials"), ("demos", "close_steps"),
+                 ("harness", "cores_per_job")}
 
 
 def available_profiles() -> list[str]:

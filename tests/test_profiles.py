@@ -158,3 +158,26 @@ def test_shipped_shared_settings_are_fields_of_a_builtin_method(name: str) -> No
     for m in ("rl", "rl_pc", "dapg_pc", "ilad", "scripted"):
         fields |= {f.name for f in dataclasses.fields(load_method(m).config_cls)}
     assert set(load_profile(name)["methods"]) <= fields
+
+
+def test_the_closing_length_reaches_the_demos_and_is_hashed_only_when_changed(monkeypatch) -> None:
+    """`demos.close_steps`: a profile's closing length is handed to the demo generator; at its
+    default (`CLOSE_STEPS`, what runs before the setting had) it stays out of the settings the
+    config hash sees, so earlier run folders and leaderboard rows keep their hashes."""
+    import ilad_bench.demos as demos
+    from ilad_bench.demos.defaults import CLOSE_STEPS
+    from ilad_bench.harness.common import settings_view
+    from ilad_bench.harness.job import demo_path
+
+    seen: dict = {}
+    monkeypatch.setattr(demos, "ensure_demos", lambda *a, **kw: seen.update(kw) or "x.h5")
+    for sets, want in (([], CLOSE_STEPS), (["demos.close_steps=20"], 20)):
+        prof = load_profile("smoke", sets)
+        demo_path(prof, "bottle", ["bottle-004"])
+        assert seen["close_steps"] == want
+        view = settings_view({"profile": prof, "method": "ilad"})["profile"]["demos"]
+        assert ("close_steps" in view) == (want != CLOSE_STEPS)
+    from ilad_bench.profiles import check_harness_sections
+
+    with pytest.raises(IladBenchError, match="close_steps"):
+        check_harness_sections(load_profile("smoke", ["demos.close_steps=-1"]))

@@ -12,7 +12,7 @@ import numpy as np
 import tyro
 
 from ilad_bench.cli import run_subcommand
-from ilad_bench.demos.defaults import PAPER_DELTA, PAPER_LAMBDA
+from ilad_bench.demos.defaults import CLOSE_STEPS, PAPER_DELTA, PAPER_LAMBDA
 from ilad_bench.errors import IladBenchError
 
 
@@ -49,7 +49,7 @@ class Generate:
     """Parent folder of the dataset (default: ILAD_BENCH_DEMOS or demos/)."""
     backend: Literal["physx_cpu", "physx_cuda"] = "physx_cpu"
     """Where CEM candidates are simulated: physx_cpu (one after another, per worker) or physx_cuda (batched, one GPU scene per candidate; needs a CUDA GPU)."""
-    close_steps: int = 12
+    close_steps: int = CLOSE_STEPS
     """Steps closing the grasp after the reach: base to the target grasp's, fingers past its joints (0 with --hold-steps 0: end at delta, as before)."""
     hold_steps: int = 5
     """Steps holding the closed grasp after the closing steps."""

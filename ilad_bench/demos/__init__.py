@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
-from ilad_bench.demos.defaults import PAPER_LAMBDA
+from ilad_bench.demos.defaults import CLOSE_STEPS, PAPER_LAMBDA
 
 
 def ensure_demos(
@@ -39,6 +39,7 @@ def ensure_demos(
     reach_open: float = 0.0,
     base_weight: float = 0.0,
     grasp_trials: int = 0,
+    close_steps: int = CLOSE_STEPS,
 ) -> Path:
     """Return the path of the dataset `{category}-{split}-{planner label}-{num}` (.h5), making it
     first if missing; an interrupted generation resumes where it stopped. `profile` is a demo
@@ -47,12 +48,14 @@ def ensure_demos(
     are simulated (physx_cpu, or physx_cuda: batched on the GPU); `execute` what CEM-MPC executes
     ("best": the lowest-cost sample, "mean": the refit elite mean; see `ilad_bench.demos.cem`);
     `lam`, `reach_open` and `base_weight` the reach's objective, `grasp_trials` the test of the
-    target grasp in the task before the reach (`generate.DemoSpec`)."""
+    target grasp in the task before the reach, `close_steps` the length of the closing phase
+    after it (`generate.DemoSpec`)."""
     from ilad_bench.demos.generate import DemoSpec, generate
 
     spec = DemoSpec(category, int(num), planner, bool(grasp_pose), float(delta), profile, split, int(seed),
                     tuple(object_ids or ()), backend, execute, lam=float(lam), reach_open=float(reach_open),
-                    base_weight=float(base_weight), grasp_trials=int(grasp_trials))
+                    base_weight=float(base_weight), grasp_trials=int(grasp_trials),
+                    close_steps=int(close_steps))
     return generate(spec, out=out, workers=workers, progress=progress)
 
 

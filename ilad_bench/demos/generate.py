@@ -30,7 +30,7 @@ import torch
 
 from ilad_bench import paths
 from ilad_bench.demos.cem import EXECUTE, LAMBDA, CEMConfig, CEMPlanner, grasp_cost, palm_cost
-from ilad_bench.demos.defaults import PAPER_DELTA
+from ilad_bench.demos.defaults import CLOSE_STEPS, PAPER_DELTA
 from ilad_bench.demos.rrt import RRTConfig, rrt_plan, track_action
 from ilad_bench.demos.sim import CONTROL_MODE
 from ilad_bench.demos.synthesis import SynthesisConfig
@@ -115,7 +115,7 @@ class DemoSpec:
     """Where CEM candidates are simulated: physx_cpu (one after another) or physx_cuda (batched)."""
     execute: str = "best"
     """What CEM-MPC executes: "best" (lowest-cost sample) or "mean" (refit elite mean); see `cem`."""
-    close_steps: int = 12
+    close_steps: int = CLOSE_STEPS
     """Steps of the closing phase after the reach: base toward the target grasp's base joints
     (bounded steps), fingers toward its finger joints plus `squeeze` (without grasp poses: base
     held, fingers toward the scripted `CLOSED_FINGERS`). 0 with `hold_steps` 0: the demos end at

@@ -8,7 +8,7 @@ from __future__ import annotations
 import re
 from typing import Any
 
-from ilad_bench.demos.defaults import PAPER_LAMBDA
+from ilad_bench.demos.defaults import CLOSE_STEPS, PAPER_LAMBDA
 from ilad_bench.io import without_new_defaults
 from ilad_bench.profiles import NOT_HASHED, for_method
 
@@ -17,7 +17,8 @@ RESULT_FILE = "eval_test.json"
 
 #: Settings added after results existed, with the value every earlier run had: left out of the
 #: hashes at that value, so earlier run folders and leaderboard rows keep theirs.
-NEW_DEFAULTS = {"demos": {"execute": "best", "lam": PAPER_LAMBDA, "reach_open": 0.0, "base_weight": 0.0, "grasp_trials": 0}}
+NEW_DEFAULTS = {"demos": {"execute": "best", "lam": PAPER_LAMBDA, "reach_open": 0.0, "base_weight": 0.0, "grasp_trials": 0,
+                          "close_steps": CLOSE_STEPS}}
 
 
 def slug(text: str) -> str:

@@ -351,7 +351,7 @@ def demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, 
         ensure_demos(category, int(d["num"]), planner=d["planner"], grasp_pose=bool(d["grasp_pose"]),
                      delta=float(d["delta"]), profile=d["profile"], execute=str(new["execute"]), lam=float(new["lam"]),
                      reach_open=float(new["reach_open"]), base_weight=float(new["base_weight"]),
-                     grasp_trials=int(new["grasp_trials"]),
+                     grasp_trials=int(new["grasp_trials"]), close_steps=int(new["close_steps"]),
                      workers=int(d["workers"]) if workers is None else workers, object_ids=train_ids)
     )
 
