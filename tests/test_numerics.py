@@ -70,8 +70,9 @@ def test_the_command_pins_before_torch_runs_and_the_doctor_says_so() -> None:
 @pytest.mark.skipif(not numerics.REQUIRED_FLAGS <= numerics.cpu_flags(), reason="the CPU has no AVX2 + FMA")
 def test_demos_made_with_other_kernels_get_a_dataset_key_of_their_own() -> None:
     # The pinned kernels add nothing to the key (datasets made before the pin keep their folder:
-    # the bottle cpu-profile demos are bottle-train-cem-20-6f1d21bb on every machine since session
-    # 9); the portable kernels, which plan other bytes, name themselves in it.
+    # these bottle demos were bottle-train-cem-20-6f1d21bb on every machine from session 9, and
+    # are -13b38be2 since session 23's grasp library v2, `LIBRARY_VERSION`); the portable kernels,
+    # which plan other bytes, name themselves in it.
     code = ("from ilad_bench.numerics import pin_cpu_numerics, kernel_key\npin_cpu_numerics()\n"
             "from ilad_bench.demos.generate import DemoSpec, dataset_dir\n"
             "ids = ('bottle-004', 'bottle-007', 'bottle-009', 'bottle-012', 'bottle-015', 'bottle-023',"
@@ -81,6 +82,6 @@ def test_demos_made_with_other_kernels_get_a_dataset_key_of_their_own() -> None:
     pinned = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     portable = subprocess.run([sys.executable, "-c", code], env={**env, "ATEN_CPU_CAPABILITY": "default"},
                               capture_output=True, text=True, check=True)
-    assert pinned.stdout.split() == ["{}", "bottle-train-cem-20-6f1d21bb"]
+    assert pinned.stdout.split() == ["{}", "bottle-train-cem-20-13b38be2"]
     assert portable.stdout.startswith("{'torch_cpu': 'DEFAULT'} bottle-train-cem-20-")
-    assert portable.stdout.split()[-1] != "bottle-train-cem-20-6f1d21bb"
+    assert portable.stdout.split()[-1] != "bottle-train-cem-20-13b38be2"
