@@ -114,6 +114,10 @@ def test_flat_resting_poses_are_approached_from_above(hand):
     lying, standing = torch.tensor([[0.0, 0.0, 1.0]]), torch.tensor([[1.0, 0.0, 0.0]])
     assert flat_poses(sdf, torch.cat([lying, standing]), 0.04).tolist() == [True, False]
     assert flat_poses(sdf, lying, 0.015).tolist() == [False]  # 2 cm is not below 1.5 cm
+    from ilad_bench.tasks.oracle import OracleConfig
+
+    # the same threshold as the oracle's choice of a top grasp (its docstring says so)
+    assert SynthesisConfig().flat_height == OracleConfig().flat_thickness
     cfg = SynthesisConfig(batch=64)
     for up, top_share in ((lying, (1.0, 1.0)), (standing, (0.05, 0.5))):
         wp, wr, q = initial_poses(hand, sdf, cfg, torch.Generator().manual_seed(0), up.expand(64, 3))

@@ -168,6 +168,7 @@ def test_the_closing_length_reaches_the_demos_and_is_hashed_only_when_changed(mo
     from ilad_bench.demos.defaults import CLOSE_STEPS
     from ilad_bench.harness.common import settings_view
     from ilad_bench.harness.job import demo_path
+    from ilad_bench.profiles import check_harness_sections
 
     seen: dict = {}
     monkeypatch.setattr(demos, "ensure_demos", lambda *a, **kw: seen.update(kw) or "x.h5")
@@ -177,7 +178,5 @@ def test_the_closing_length_reaches_the_demos_and_is_hashed_only_when_changed(mo
         assert seen["close_steps"] == want
         view = settings_view({"profile": prof, "method": "ilad"})["profile"]["demos"]
         assert ("close_steps" in view) == (want != CLOSE_STEPS)
-    from ilad_bench.profiles import check_harness_sections
-
     with pytest.raises(IladBenchError, match="close_steps"):
         check_harness_sections(load_profile("smoke", ["demos.close_steps=-1"]))

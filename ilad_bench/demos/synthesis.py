@@ -110,7 +110,8 @@ def initial_poses(
     """Wrist poses spread around the object, palm facing it, fingers half open: approach
     directions above the table (`up` (B, 3): the world up axis in the object frame of each
     candidate's resting pose; default +z), `cfg.top_fraction` of them from nearly straight above
-    (`cfg.flat_top_fraction` where the pose is flat, `flat_poses`), aimed at random points of the object's middle, random roll about the palm normal. Returns
+    (`cfg.flat_top_fraction` where the pose is flat, `flat_poses`), aimed at random points of the
+    object's middle, random roll about the palm normal. Returns
     (wrist_pos (B,3), wrist_rot (B,3,3), qpos (B,16))."""
     b = cfg.batch
     if up is None:
