@@ -64,6 +64,12 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
         eval_cmd.main([str(rd), "--goal-gain"])
     with pytest.raises(IladBenchError, match="--goal-shift must be a positive"):
         eval_cmd.main([str(rd), "--goal-gain", "--goal-shift", "0"])
+    with pytest.raises(IladBenchError, match="relocate task"):
+        eval_cmd.main([str(rd), "--hold-at-goal", "0.05"])
+    with pytest.raises(IladBenchError, match="--hold-at-goal must be a distance"):
+        eval_cmd.main([str(rd), "--hold-at-goal", "-0.05"])
+    with pytest.raises(IladBenchError, match="give one of the two"):
+        eval_cmd.main([str(rd), "--hold-at-goal", "0.05", "--goal-gain"])
     assert plot_cmd.main(["--runs", str(tmp_path), "--out", str(tmp_path / "curves.png")]) == 0
     assert (tmp_path / "curves.png").read_bytes()[:4] == b"\x89PNG"
     mtime = (rd / "eval_test.json").stat().st_mtime_ns

@@ -72,6 +72,11 @@ def test_smoke_sweep_two_methods_two_seeds_then_table(tmp_path: Path, capsys: py
     phases = probed["goal_gain"]["phases"]
     assert phases and all(sorted(p["gain"]) == ["x", "y", "z"] for p in phases)
     assert sum(p["samples"] for p in phases) >= sum(t["episode_len"] for t in probed["per_trial"])
+    # the hold probe reads the relocate state's object_to_goal and evaluates the same trials
+    assert eval_cmd.main([str(ilad), "--hold-at-goal", "0.05", "--out", str(tmp_path / "held.json")]) == 0
+    held = read_json(tmp_path / "held.json")
+    assert held["hold_at_goal_m"] == 0.05
+    assert [t["seed"] for t in held["per_trial"]] == [t["seed"] for t in probed["per_trial"]]
 
 
 @pytest.mark.slow

@@ -253,6 +253,35 @@ def test_goal_gain_of_a_proportional_controller_is_its_gain() -> None:
         goal_gain(agent, ToyVecEnv(3, "test", 0), 5, seed_base=20, shift=0.0, goal_columns=columns)
 
 
+def test_held_actions_zero_the_palm_only_near_the_goal_hand_computed() -> None:
+    from ilad_bench.harness.goal_gain import held_actions
+
+    actions = torch.tensor([[0.5, -0.5, 0.2, 0.9], [0.5, -0.5, 0.2, 0.9], [0.1, 0.1, 0.1, 0.1]])
+    state = torch.tensor([[7.0, 0.03, 0.04, 0.0], [7.0, 0.06, 0.08, 0.0], [7.0, 0.0, 0.0, 0.0499]])
+    held = held_actions(actions, state, 0.06, distance_columns=[1, 2, 3], palm_columns=(0, 1, 2))
+    # row 0: |(0.03, 0.04, 0)| = 0.05 < 0.06 -> palm held, the finger column kept; row 1: 0.1, unchanged
+    assert torch.equal(held, torch.tensor([[0.0, 0.0, 0.0, 0.9], [0.5, -0.5, 0.2, 0.9], [0.0, 0.0, 0.0, 0.1]]))
+    assert torch.equal(actions[0], torch.tensor([0.5, -0.5, 0.2, 0.9]))  # a copy: the input is left alone
+
+
+def test_hold_at_goal_keeps_every_arrival() -> None:
+    from ilad_bench.harness.evaluate import evaluate
+    from ilad_bench.harness.goal_gain import hold_at_goal
+
+    push = ToyAgent(0.0, np.array([0.6, -0.4]))  # a constant push: passes through the goals it meets
+    free = evaluate(push, ToyVecEnv(4, "test", 0), 40, seed_base=7)["per_trial"]
+    held = hold_at_goal(push, ToyVecEnv(4, "test", 0), 40, seed_base=7, radius=0.1, distance_columns=[2, 3],
+                        palm_columns=(0, 1))["per_trial"]
+    passed = [f["success_once"] and not f["success_at_end"] for f in free]
+    assert any(passed)  # the probe has something to show on these trials
+    # held: the toy's success radius is the hold radius, so each trial that arrives stays (its
+    # arrival is the free run's, the same actions up to it), and no other trial succeeds
+    assert [h["success_at_end"] for h in held] == [f["success_once"] for f in free]
+    assert [h["success_once"] for h in held] == [f["success_once"] for f in free]
+    with pytest.raises(ValueError, match="positive distance"):
+        hold_at_goal(push, ToyVecEnv(4, "test", 0), 4, seed_base=7, radius=0.0, distance_columns=[2, 3])
+
+
 def test_summarize_gains_by_phase_hand_computed() -> None:
     from ilad_bench.harness.goal_gain import summarize_gains
 

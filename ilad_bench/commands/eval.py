@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any, Literal
@@ -39,6 +40,10 @@ class EvalConfig:
     and actions as without it; 7 policy calls per step instead of 1."""
     goal_shift: float = 0.1
     """The goal shift of --goal-gain, metres."""
+    hold_at_goal: float = 0.0
+    """A probe (the relocate task), metres: evaluate with the palm's translation action set to 0
+    while the object is within this distance of the goal (0: off). Success with it minus without
+    is the part of a policy's gap that is stopping at the goal. Not with --goal-gain."""
 
 
 class _RecordingEnv:
@@ -90,6 +95,10 @@ def main(argv: list[str]) -> int:
     cfg = tyro.cli(EvalConfig, args=argv, prog="ilad-bench eval")
     if cfg.goal_shift <= 0:
         raise IladBenchError(f"--goal-shift must be a positive distance in metres (default 0.1), got {cfg.goal_shift}")
+    if cfg.hold_at_goal < 0 or not math.isfinite(cfg.hold_at_goal):
+        raise IladBenchError(f"--hold-at-goal must be a distance in metres (e.g. 0.05; 0 turns it off), got {cfg.hold_at_goal}")
+    if cfg.hold_at_goal > 0 and cfg.goal_gain:
+        raise IladBenchError("--goal-gain measures the policy's own actions and --hold-at-goal changes them: give one of the two")
     job = job_from_run_dir(cfg.run_dir)
     spec, mcfg, _, _ = job.resolve()
     prof = job.profile
@@ -120,6 +129,11 @@ def main(argv: list[str]) -> int:
 
         probe = evaluate_split(*split_args, run=functools.partial(goal_gain, shift=cfg.goal_shift))
         res = {**probe.pop("evaluation"), "goal_gain": probe}
+    elif cfg.hold_at_goal > 0:
+        from ilad_bench.harness.goal_gain import hold_at_goal
+
+        res = {**evaluate_split(*split_args, run=functools.partial(hold_at_goal, radius=cfg.hold_at_goal)),
+               "hold_at_goal_m": cfg.hold_at_goal}
     else:
         res = evaluate_split(*split_args)
     res = {"run_dir": str(cfg.run_dir), "split": cfg.split, "iteration": it, **res}

@@ -10,6 +10,12 @@ difference of the palm's translation action per metre of goal, by axis and episo
     gain_a = (a_a(goal + shift e_a) - a_a(goal - shift e_a)) / (2 shift)     (action units / m)
 and `cross`, the mean |d a_b / d goal_a| over the other palm axes b != a. A policy that ignores the
 goal has gain ~0 on every axis.
+
+`hold_at_goal` (`ilad-bench eval --hold-at-goal R`) asks the other half of goal following: does a
+policy that arrives stay? It evaluates the same trials with the palm's translation action set to 0
+whenever the object is within R of the goal (the relocate task's base actions are per-step moves,
+so 0 holds the palm where it is); success_at_end with the hold minus without is the part of the
+gap to success that is stopping at the goal, success_once what is left to arriving.
 """
 
 from __future__ import annotations
@@ -37,6 +43,22 @@ def relocate_goal_columns() -> dict[int, list[int]]:
     return {axis: [sl[part].start + axis for part in ("goal_pos", "palm_to_goal", "object_to_goal")] for axis in range(3)}
 
 
+def relocate_distance_columns() -> list[int]:
+    """The relocate task's flat-state columns of object_to_goal (x, y, z): the object's offset
+    from the goal (`tasks.relocate.STATE_LAYOUT`)."""
+    from ilad_bench.tasks.relocate import state_slices
+
+    sl = state_slices()["object_to_goal"]
+    return list(range(sl.start, sl.stop))
+
+
+def _check_columns(width: int, columns: list[int], what: str) -> None:
+    if max(columns) >= width:
+        raise IladBenchError(f"{what} needs the goal's columns {columns} in the policy's state, which has {width} "
+                             "columns: it measures the relocate task (its flat state layout, "
+                             "tasks.relocate.STATE_LAYOUT); this task's state is laid out otherwise")
+
+
 def central_gains(agent: Agent, obs: dict[str, Any], goal_columns: dict[int, list[int]], shift: float) -> np.ndarray:
     """(B, A, A) d a_b / d goal_a of `agent`'s deterministic action at `obs` by central differences
     of +-`shift` on the `goal_columns` of obs["state"] (A = len(goal_columns); action column b is
@@ -46,11 +68,7 @@ def central_gains(agent: Agent, obs: dict[str, Any], goal_columns: dict[int, lis
     from ilad_bench.harness.evaluate import to_numpy
 
     axes = sorted(goal_columns)
-    width = int(obs["state"].shape[1])
-    if max(c for cols in goal_columns.values() for c in cols) >= width:
-        raise IladBenchError(f"the goal probe needs the goal's columns {goal_columns} in the policy's state, which has "
-                             f"{width} columns: --goal-gain measures the relocate task (its flat state layout, "
-                             "tasks.relocate.STATE_LAYOUT); this task's state is laid out otherwise")
+    _check_columns(int(obs["state"].shape[1]), [c for cols in goal_columns.values() for c in cols], "--goal-gain")
     out = np.zeros((obs["state"].shape[0], len(axes), len(axes)))
     for i, axis in enumerate(axes):
         acts = []
@@ -129,3 +147,38 @@ def goal_gain(agent: Agent, env: VecEnv, trials: int, seed_base: int, shift: flo
     axes = tuple(AXES[a] for a in sorted(columns))
     return {"evaluation": result, "shift_m": float(shift),
             "phases": summarize_gains(np.concatenate(steps), np.concatenate(gains), axes=axes)}
+
+
+def held_actions(actions: Any, state: Any, radius: float, distance_columns: list[int],
+                 palm_columns: tuple[int, ...] = (0, 1, 2)) -> Any:
+    """`actions` (B, A) with the `palm_columns` set to 0 in the rows whose object-goal offset
+    (`state`'s `distance_columns`) is shorter than `radius`; a copy, the other entries unchanged."""
+    import torch
+
+    a = torch.as_tensor(actions).clone()
+    offset = torch.as_tensor(state)[:, distance_columns].to(torch.float64)
+    near = (torch.linalg.norm(offset, dim=1) < radius).to(a.device)
+    cols = torch.as_tensor(list(palm_columns), device=a.device)
+    a[near.nonzero()[:, 0][:, None], cols[None, :]] = 0
+    return a
+
+
+def hold_at_goal(agent: Agent, env: VecEnv, trials: int, seed_base: int, radius: float,
+                 distance_columns: list[int] | None = None, palm_columns: tuple[int, ...] = (0, 1, 2)) -> dict[str, Any]:
+    """`evaluate(agent, env, trials, seed_base)` on the same trials with the agent's palm
+    translation held (`held_actions`) while the object is within `radius` (m) of the goal.
+    `distance_columns` default to the relocate task's object_to_goal (`relocate_distance_columns`)."""
+    from ilad_bench.harness.evaluate import evaluate
+
+    if not radius > 0:
+        raise ValueError(f"the hold radius must be a positive distance in metres, got {radius}")
+    columns = distance_columns if distance_columns is not None else relocate_distance_columns()
+
+    class Held:
+        """The agent, its palm translation zeroed near the goal."""
+
+        def act(self, obs: dict[str, Any], deterministic: bool = True) -> Any:
+            _check_columns(int(obs["state"].shape[1]), columns, "--hold-at-goal")
+            return held_actions(agent.act(obs, deterministic=True), obs["state"], radius, columns, palm_columns)
+
+    return evaluate(Held(), env, trials, seed_base)  # type: ignore[arg-type]
