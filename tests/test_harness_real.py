@@ -58,9 +58,15 @@ def test_smoke_sweep_two_methods_two_seeds_then_table(tmp_path: Path, capsys: py
 
     from ilad_bench.commands import eval as eval_cmd
 
+    import torch
+
     rd = tmp_path / "rl" / "bottle" / "seed0"
     video = ["--video", str(tmp_path / "rl.mp4"), "--video-trials", "1"] if vulkan_available() else []
+    # in a process with other torch threads than the run's (a fresh shell has one per core): eval
+    # sets the profile's harness.torch_threads, as the run did (another count gives other trials)
+    torch.set_num_threads(2)
     assert eval_cmd.main([str(rd), "--out", str(tmp_path / "re.json"), *video]) == 0
+    assert torch.get_num_threads() == read_json(rd / "config.json")["profile"]["harness"]["torch_threads"] == 1
     assert read_json(tmp_path / "re.json")["per_trial"] == read_json(rd / "eval_test.json")["per_trial"]
     if video:
         assert (tmp_path / "rl.mp4").stat().st_size > 1000

@@ -89,7 +89,7 @@ def main(argv: list[str]) -> int:
 
     from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger
     from ilad_bench.harness.evaluate import SPLIT_SEED_OFFSET, evaluate_split
-    from ilad_bench.harness.job import job_context, job_from_run_dir, make_tasks
+    from ilad_bench.harness.job import job_context, job_from_run_dir, make_tasks, seed_job
     from ilad_bench.io import atomic_write_json, read_json
 
     cfg = tyro.cli(EvalConfig, args=argv, prog="ilad-bench eval")
@@ -103,6 +103,7 @@ def main(argv: list[str]) -> int:
     spec, mcfg, _, _ = job.resolve()
     prof = job.profile
     h = prof["harness"]
+    seed_job(job.seed, int(h["torch_threads"]))  # the run's threads: another count gives other trials
     store = FileCheckpointStore(cfg.run_dir)
     done_file = Path(cfg.run_dir) / "train_done.json"
     if done_file.exists():  # a finished run: the checkpoint it finished with, verified by hash

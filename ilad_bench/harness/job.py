@@ -607,9 +607,13 @@ def _check_folder(run_dir: Path, config: dict[str, Any]) -> tuple[str, dict[str,
     return config_hash, res
 
 
-def _seed_job(seed: int, torch_threads: int) -> np.random.Generator:
-    """Seed Python's, numpy's and torch's global RNGs from the job's seed (and set torch's
-    threads); returns the job's own numpy Generator (`ctx.rng`)."""
+def seed_job(seed: int, torch_threads: int) -> np.random.Generator:
+    """Seed Python's, numpy's and torch's global RNGs from the job's seed and set torch's
+    threads (`harness.torch_threads`); returns the job's own numpy Generator (`ctx.rng`). The
+    thread count is part of what a run computes: another count changes the last bits of torch's
+    reductions, and the contact dynamics amplify them (a cpu-profile ILAD policy re-evaluated with
+    2 threads instead of 1: success_at_end 0.12 instead of 0.18 on the same 50 trials), so
+    `ilad-bench eval` sets it as the run did."""
     import torch
 
     torch.set_num_threads(int(torch_threads))
@@ -634,7 +638,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
     (run_dir / FAILED_FILE).unlink(missing_ok=True)  # an earlier failure: this start replaces it
     atomic_write_json(run_dir / "config.json", {**config, "config_hash": config_hash})
     atomic_write_text(run_dir / "command.txt", job.command + "\n")
-    rng = _seed_job(job.seed, int(h["torch_threads"]))
+    rng = seed_job(job.seed, int(h["torch_threads"]))
 
     # -- prepare: tasks, demos, provenance, the checkpoint to resume from ------------------------
     cores = int(h.get("cores_per_job") or 0) or int(job.cores)  # 0: what the executor gives the job
