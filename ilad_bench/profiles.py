@@ -209,9 +209,10 @@ def for_method(prof: dict[str, Any], method: str, fields: Collection[str] = ()) 
 
 
 #: Settings that change how a job runs but not its result: left out of the config hash
-#: (`harness.job`) and of result labels (`profile_label`).
+#: (`harness.job`) and of result labels (`profile_label`). Not `harness.torch_threads`: another
+#: thread count changes results (`harness.common.HASHED_AWAY_FROM`).
 NOT_HASHED: dict[str, tuple[str, ...]] = {
-    "harness": ("progress_every_s", "torch_threads", "keep_checkpoints", "cores_per_job"),
+    "harness": ("progress_every_s", "keep_checkpoints", "cores_per_job"),
     "demos": ("workers",),
     "task": ("rollout",),
 }

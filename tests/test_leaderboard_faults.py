@@ -237,6 +237,24 @@ def test_how_a_job_ran_does_not_split_a_row_and_legacy_hashes_still_match(board:
         leaderboard.add([tmp_path / "other"], root=board)
 
 
+def test_torch_threads_split_a_row_except_at_the_one_every_earlier_run_had(tmp_path: Path) -> None:
+    from ilad_bench.profiles import changes_results, profile_label
+
+    def threads(name: str, n: int | None) -> Path:
+        rd = _write_run(tmp_path / name, "ilad", "ILAD", "bottle", 0, 0.1)
+        cfg = read_json(rd / "config.json")
+        harness = {"cores_per_job": 0, "eval_trials": 100, **({} if n is None else {"torch_threads": n})}
+        atomic_write_json(rd / "config.json", {**cfg, "profile": {**cfg["profile"], "harness": harness}})
+        return rd
+
+    # another thread count gives other results (the contact dynamics amplify the last bits), so
+    # it is hashed and labelled; at 1, what every earlier run used, the hashes stay as they were
+    before, one, two = threads("before", None), threads("one", 1), threads("two", 2)
+    assert leaderboard.settings_hash(one) == leaderboard.settings_hash(before) != leaderboard.settings_hash(two)
+    assert changes_results("harness.torch_threads=2")
+    assert profile_label("cpu", ["harness.torch_threads=2", "harness.cores_per_job=1"]) == "cpu + harness.torch_threads=2"
+
+
 def test_note_sets_and_clears_a_profiles_note_and_refuses_unknown_names(board: Path) -> None:
     rl, dapg = leaderboard.file_for("rl", "", "quick", board), leaderboard.file_for("dapg_pc", "", "quick", board)
     written = leaderboard.set_note("quick", "Sweep at  abc123,\n one seed.", root=board)

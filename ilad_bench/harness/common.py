@@ -21,6 +21,14 @@ NEW_DEFAULTS = {"demos": {"execute": "best", "lam": PAPER_LAMBDA, "reach_open": 
                           "close_steps": CLOSE_STEPS}}
 
 
+#: Settings once left out of the hashes as how a job runs (`profiles.NOT_HASHED`), then measured
+#: to change results: hashed away from the value every earlier run had, so those keep their
+#: hashes. torch's thread count changes the last bits of its reductions, which the contact
+#: dynamics amplify (session 26: a cpu-profile ILAD policy evaluated with 2 threads instead of
+#: its run's 1 scored 0.12 instead of 0.18 on the same 50 trials).
+HASHED_AWAY_FROM = {"harness": {"torch_threads": 1}}
+
+
 def slug(text: str) -> str:
     """Folder-safe form of a variant label ("T=20, large" -> "t20-large")."""
     text = text.replace("=", "").replace("'", "p").replace("/", "")
@@ -37,9 +45,10 @@ def settings_view(config: dict[str, Any]) -> dict[str, Any]:
 
 def result_relevant(config: dict[str, Any]) -> dict[str, Any]:
     """What of a run's config can change its result (`settings_view` without the overrides'
-    wording and without `profiles.NOT_HASHED`, how a job runs): what the config hash covers."""
+    wording, without `profiles.NOT_HASHED`, how a job runs, and without `HASHED_AWAY_FROM` at
+    its old value): what the config hash covers."""
     view = settings_view(config)
-    prof = {k: v for k, v in view["profile"].items() if k != "overrides"}
+    prof = without_new_defaults({k: v for k, v in view["profile"].items() if k != "overrides"}, HASHED_AWAY_FROM)
     for section, keys in NOT_HASHED.items():
         for k in keys:
             prof.get(section, {}).pop(k, None)
