@@ -281,6 +281,36 @@ def test_note_sets_and_clears_a_profiles_note_and_refuses_unknown_names(board: P
     assert "Note:" not in (board / "README.md").read_text()
 
 
+def test_rename_files_a_profiles_rows_under_a_new_name_and_refuses_merges(board: Path, tmp_path: Path) -> None:
+    rl, dapg = leaderboard.file_for("rl", "", "quick", board), leaderboard.file_for("dapg_pc", "", "quick", board)
+    runs = {p.name: read_json(p)["runs"] for p in (rl, dapg)}
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError) as err:  # an unknown profile names the known ones
+        leaderboard.rename_profile("qiuck", "quick-old", root=board)
+    assert "no results file has profile 'qiuck'" in _one_line(err) and "'quick'" in str(err.value)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.rename_profile("quick", " ", root=board)
+    assert "new profile name" in _one_line(err)
+    # a name that already has an RL row: the two rows would merge, so nothing moves
+    _write_run(tmp_path / "other", "rl", "RL", "bottle", 3, 0.5)
+    leaderboard.add([tmp_path / "other"], root=board, profile="quick-old")
+    taken = _snapshot(board)
+    with pytest.raises(IladBenchError) as err:
+        leaderboard.rename_profile("quick", "quick-old", root=board)
+    assert "rl.quick-old.json exists" in _one_line(err) and "must not merge" in str(err.value)
+    assert _snapshot(board) == taken != before
+    # a free name: both files move with their runs, the bare name is gone from files and README
+    written = leaderboard.rename_profile("quick", "quick-s27", root=board)
+    moved = [leaderboard.file_for(m, "", "quick-s27", board) for m in ("rl", "dapg_pc")]
+    assert sorted(written) == sorted(moved) and not rl.exists() and not dapg.exists()
+    for old, new in zip((rl, dapg), moved):
+        data = read_json(new)
+        assert data["profile"] == "quick-s27" and data["runs"] == runs[old.name]
+    readme = (board / "README.md").read_text()
+    assert "Profile `quick-s27`" in readme and "Profile `quick`" not in readme and "Profile `quick-old`" in readme
+    assert {d["profile"] for _, d in leaderboard.load_all(board)} == {"quick-s27", "quick-old"}
+
+
 def test_readme_lists_the_profiles_with_links_to_their_sections(board: Path, tmp_path: Path) -> None:
     assert leaderboard.heading_anchor("Profile `cpu (demos 0bffb083)`") == "profile-cpu-demos-0bffb083"
     assert leaderboard.heading_anchor("Profile `quick + method.rl.kl_target=0.05`") == "profile-quick--methodrlkl_target005"

@@ -44,6 +44,19 @@ class NoteConfig:
 
 
 @dataclasses.dataclass
+class RenameConfig:
+    """File every results file of a profile under another profile name (the files' "profile" and
+    their names), e.g. a built-in profile's rows before the profile changed, so that the bare
+    name is free for runs of the profile as it is now. Then regenerate the README. Refuses, with
+    every file left as it was, when the new name already has rows of one of the methods."""
+
+    old: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="OLD")]
+    """The profile, as its section title shows it, e.g. "cpu"."""
+    new: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="NEW")]
+    """The name to file its rows under, e.g. "cpu-s27"."""
+
+
+@dataclasses.dataclass
 class ReadmeConfig:
     """Regenerate leaderboard/README.md from the results files."""
 
@@ -82,6 +95,18 @@ def note_main(argv: list[str]) -> int:
     return 0
 
 
+def rename_main(argv: list[str]) -> int:
+    """`leaderboard rename OLD NEW`."""
+    from ilad_bench import paths
+    from ilad_bench.harness import leaderboard
+
+    cfg = tyro.cli(RenameConfig, args=argv, prog="ilad-bench leaderboard rename")
+    for p in leaderboard.rename_profile(cfg.old, cfg.new):
+        print(f"wrote {p}")
+    print(f"wrote {paths.leaderboard_dir() / 'README.md'}")
+    return 0
+
+
 def readme_main(argv: list[str]) -> int:
     """`leaderboard readme`."""
     from ilad_bench.harness import leaderboard
@@ -110,6 +135,7 @@ def check_main(argv: list[str]) -> int:
 COMMANDS = {
     "add": ("ilad_bench.commands.leaderboard:add_main", "Add finished runs (RUN_DIR...) and regenerate the README."),
     "note": ("ilad_bench.commands.leaderboard:note_main", "Set the note under a profile's tables (PROFILE TEXT)."),
+    "rename": ("ilad_bench.commands.leaderboard:rename_main", "File a profile's rows under another profile name (OLD NEW)."),
     "readme": ("ilad_bench.commands.leaderboard:readme_main", "Regenerate leaderboard/README.md."),
     "check": ("ilad_bench.commands.leaderboard:check_main", "Validate the results files against the schema."),
 }

@@ -207,8 +207,9 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False,
         if stale and not replace:
             raise IladBenchError(
                 f"{_show(path)} holds {len(stale)} run(s) made with other settings than these (settings hash "
-                f"{next(iter(incoming))[:12]}, e.g. a changed profile); one row must not mix them. Rename the "
-                "old file to keep it under another name, or pass --replace to drop those runs")
+                f"{next(iter(incoming))[:12]}, e.g. a changed profile); one row must not mix them. Keep the old "
+                f"rows under another name (`ilad-bench leaderboard rename '{profile}' '{profile}-old'`), or pass "
+                "--replace to drop those runs")
         # one row must not average policies trained on different demonstrations: the same settings
         # can give other demo bytes on another kind of machine (docs/demos.md)
         new_demos: dict[str, set[str | None]] = {}
@@ -283,6 +284,44 @@ def set_note(profile: str, text: str, methods: list[str] | None = None,
     return list(updated)
 
 
+def rename_profile(old: str, new: str, root: Path | None = None) -> list[Path]:
+    """File every results file of profile `old` under profile `new` (its "profile" field and its
+    file name, `file_for`); regenerate the README. Returns the files written. For a built-in
+    profile that changed: its earlier rows keep their runs under a name of their own (as
+    `cpu-s21`) while the bare name is free for runs of the profile as it is now. All or nothing
+    like `add`: an unknown `old`, an empty `new`, or a `new` that already has a results file of
+    one of the methods (rows must not merge: `add --profile` files runs into an existing one) is
+    an IladBenchError, with every file left as it was."""
+    root = root or paths.leaderboard_dir()
+    new = new.strip()
+    files = load_all(root)
+    known = sorted({d["profile"] for _, d in files})
+    if old not in known:
+        raise IladBenchError(f"no results file has profile {old!r}; the leaderboard's profiles are: "
+                             + ", ".join(repr(k) for k in known))
+    if not new or new == old:
+        raise IladBenchError(f"give a new profile name other than {old!r} (e.g. '{old}-old')")
+    moves: dict[Path, tuple[Path, dict[str, Any]]] = {}
+    for p, d in files:
+        if d["profile"] != old:
+            continue
+        target = file_for(d["method"], d["variant"], new, root)
+        if target.exists() or target in {t for t, _ in moves.values()}:
+            raise IladBenchError(f"{_show(target)} exists: profile {new!r} already has {d['label']} rows; "
+                                 "choose another name (rows of two profiles must not merge)")
+        data = {**copy.deepcopy(d), "profile": new}
+        validate(data, root)
+        moves[p] = (target, data)
+    kept = [(p, d) for p, d in files if p not in moves]
+    readme = render_readme(sorted(kept + list(moves.values())))
+    for target, data in moves.values():  # nothing was written before this point
+        atomic_write_json(target, data)
+    for p in moves:
+        p.unlink()
+    atomic_write_text(root / "README.md", readme)
+    return [t for t, _ in moves.values()]
+
+
 def load_all(root: Path | None = None) -> list[tuple[Path, dict[str, Any]]]:
     """Every results file, read and validated (a one-line IladBenchError naming the first broken
     file otherwise: not valid JSON, or not valid against the schema)."""
@@ -336,8 +375,8 @@ def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[s
                     f"{str(((e.get('provenance') or {}).get('git') or {}).get('revision'))[:7]}) was made with other "
                     f"settings than profile {data['profile']!r} resolves to today (settings hash "
                     f"{str(e.get('settings_hash'))[:12]}, expected {expected[0][:12]}): the profile changed "
-                    f"since. File the row under its old profile's name (rename the file and its \"profile\", e.g. "
-                    f"{data['profile']}-old), or restore the profile")
+                    f"since. File the profile's rows under a name of their own (`ilad-bench leaderboard rename "
+                    f"{data['profile']} {data['profile']}-old`), or restore the profile")
     return problems, warnings
 
 
