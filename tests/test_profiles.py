@@ -138,7 +138,8 @@ def test_a_shared_setting_no_method_has_is_refused() -> None:
 
 def test_extends_merges_tables_and_refuses_cycles(tmp_path) -> None:
     cpu, quick = load_profile("cpu"), load_profile("quick")
-    assert cpu["task"] == quick["task"] and cpu["demos"] == quick["demos"]
+    assert cpu["task"] == quick["task"] and cpu["demos"]["num"] == quick["demos"]["num"]
+    assert (cpu["demos"]["lam"], quick["demos"]["lam"]) == (10.0, 100.0)  # cpu takes the paper's reach
     assert cpu["harness"]["eval_every"] != quick["harness"]["eval_every"]
     assert cpu["harness"]["eval_trials"] == quick["harness"]["eval_trials"]  # merged key by key
     assert cpu["methods"]["iterations"] > quick["methods"]["iterations"]
