@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -113,3 +114,33 @@ def test_legend_counts_unfinished_runs_and_raw_returns_are_drawn_as_they_are(tmp
         curves.plot(data, tmp_path / "norm.png", "return")
         assert drawn["Method (n=1)"] == [0.0, pytest.approx(4 / 85)]  # (5 - 5) / (90 - 5), (9 - 5) / 85
     assert (tmp_path / "raw.png").stat().st_size > 0 and (tmp_path / "norm.png").stat().st_size > 0
+
+
+def test_runs_of_one_label_on_other_settings_are_separate_curves_or_grouped_by_folder(tmp_path: Path) -> None:
+    """Curves never average runs made with other settings: a label's runs split by their profile
+    and overrides when those differ (a job option such as cores_per_job does not split them);
+    `group="folder"` names the curves by the folders of a selection instead."""
+
+    def run(folder: str, seed: int, overrides: list[str], values: str) -> None:
+        d = tmp_path / folder / "ilad" / "bottle" / f"seed{seed}"
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps({"label": "ILAD", "method": "ilad", "category": "bottle",
+                                                   "profile": {"profile": "cpu", "overrides": overrides}}))
+        (d / "metrics.csv").write_text("iteration,eval_train/success_at_end\n" + values)
+
+    run("paper reach", 0, ["harness.cores_per_job=1"], "0,0.0\n1,0.6\n")
+    run("paper reach", 1, [], "0,0.2\n1,0.8\n")
+    run("s22 reach", 0, ["demos.lam=100"], "0,0.0\n1,0.1\n")
+    data = curves.load_curves(tmp_path, "success")
+    assert sorted(data.curves) == [("ILAD [cpu + demos.lam=100]", "bottle"), ("ILAD [cpu]", "bottle")]
+    assert len(data.curves[("ILAD [cpu]", "bottle")]) == 2  # cores_per_job does not change results
+    s = curves.summarize(data.curves, normalize=False)
+    np.testing.assert_allclose(s[("ILAD [cpu]", "bottle")]["mean"], [0.1, 0.7])
+    np.testing.assert_allclose(s[("ILAD [cpu + demos.lam=100]", "bottle")]["mean"], [0.0, 0.1])
+    by_folder = curves.load_curves(tmp_path, "success", group="folder")
+    assert sorted(by_folder.curves) == [("paper reach: ILAD", "bottle"), ("s22 reach: ILAD", "bottle")]
+    # one setting only: the label as it was
+    shutil.rmtree(tmp_path / "s22 reach")
+    assert list(curves.load_curves(tmp_path, "success").curves) == [("ILAD", "bottle")]
+    with pytest.raises(IladBenchError, match="unknown curve grouping 'seed'"):
+        curves.load_curves(tmp_path, "success", group="seed")

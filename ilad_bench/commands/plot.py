@@ -31,6 +31,11 @@ class PlotConfig:
     diagnostic of the demo terms: the mean weight of the demo pairs (DAPG+PC, ILAD) or the share
     of demo pairs whose learned advantage A_phi is negative (ILAD; 0.5 means A_phi ranks the
     demos no better than chance)."""
+    group: Literal["label", "folder"] = "label"
+    """What one curve averages: the runs of one method label (split by their profile and
+    overrides when those differ, so other settings are never averaged in), or the runs below one
+    folder directly under --runs (name the folders of a selection of links, e.g. "paper reach",
+    and the legend shows those names)."""
     raw: bool = False
     """Draw raw values, not normalized (returns are min-max normalized per category and figure by
     default, so two such figures do not compare; raw returns do)."""
@@ -42,7 +47,7 @@ def main(argv: list[str]) -> int:
 
     cfg = tyro.cli(PlotConfig, args=argv, prog="ilad-bench plot")
     root = cfg.runs if cfg.runs is not None else paths.runs_dir()
-    data = curves.load_curves(root, cfg.metric)
+    data = curves.load_curves(root, cfg.metric, cfg.group)
     for line in data.skipped:
         print(f"warning: {line}", file=sys.stderr)
     if not data.curves:

@@ -70,17 +70,55 @@ def curve_metric(name: str) -> CurveMetric:
         raise IladBenchError(f"unknown curve metric {name!r}: choose one of {', '.join(CURVE_METRICS)}") from None
 
 
-def load_curves(root: Path, metric: str = "return") -> CurveData:
+def run_settings_label(cfg: dict[str, Any]) -> str:
+    """A run's profile and the overrides that change results (`profiles.profile_label`), from
+    its config.json content; "" when the config does not say."""
+    from ilad_bench.profiles import profile_label
+
+    prof = cfg.get("profile")
+    if not isinstance(prof, dict) or not prof.get("profile"):
+        return ""
+    return profile_label(str(prof["profile"]), [str(o) for o in prof.get("overrides") or []])
+
+
+def _curve_names(root: Path, dirs: list[Path], configs: dict[Path, dict[str, Any]], group: str) -> dict[Path, str]:
+    """The curve each run folder belongs to. `group="label"`: its label, with its settings
+    (`run_settings_label`) in brackets when runs of one label below `root` were made with other
+    settings (they are never averaged into one curve); `group="folder"`: the first folder below
+    `root` it lies in (a folder of links named by the user: "paper reach/...") and its label."""
+    labels = {d: str(configs[d].get("label", configs[d].get("method", "?"))) for d in dirs}
+    if group == "folder":
+        return {d: f"{d.relative_to(root).parts[0]}: {labels[d]}" if d != root else labels[d] for d in dirs}
+    if group != "label":
+        raise IladBenchError(f"unknown curve grouping {group!r}: choose label or folder")
+    settings = {d: run_settings_label(configs[d]) for d in dirs}
+    mixed = {lab for lab in labels.values() if len({settings[d] for d in dirs if labels[d] == lab}) > 1}
+    return {d: f"{labels[d]} [{settings[d] or 'no profile'}]" if labels[d] in mixed else labels[d] for d in dirs}
+
+
+def load_curves(root: Path, metric: str = "return", group: str = "label") -> CurveData:
     """Curves of `metric` from every run folder below `root` with a metrics.csv (finished or
-    not), final test successes, and reference lines from finished runs without a metrics.csv."""
+    not), final test successes, and reference lines from finished runs without a metrics.csv.
+    Runs are averaged per category and curve name (`_curve_names`: by label, split by settings
+    when they differ, or by the folder below `root` with `group="folder"`)."""
     import pandas as pd
 
     m = curve_metric(metric)
     data = CurveData()
+    configs: dict[Path, dict[str, Any]] = {}
     for d in run_dirs(root):
         try:
             cfg = read_json(d / "config.json")
-            key = (str(cfg.get("label", cfg.get("method", "?"))), str(cfg["category"]))
+            if not isinstance(cfg, dict) or "category" not in cfg:
+                raise ValueError("config.json names no category (not a run folder of this suite?)")
+        except (OSError, ValueError, KeyError) as e:
+            data.skipped.append(f"skipping run folder {d}: {type(e).__name__}: {e}")
+            continue
+        configs[d] = cfg
+    names = _curve_names(Path(root), list(configs), configs, group)
+    for d, cfg in configs.items():
+        try:
+            key = (names[d], str(cfg["category"]))
             df = pd.read_csv(d / "metrics.csv", index_col="iteration") if (d / "metrics.csv").exists() else None
         except (OSError, ValueError, KeyError) as e:
             data.skipped.append(f"skipping run folder {d}: {type(e).__name__}: {e}")
