@@ -81,11 +81,12 @@ def run_settings_label(cfg: dict[str, Any]) -> str:
     return profile_label(str(prof["profile"]), [str(o) for o in prof.get("overrides") or []])
 
 
-def _curve_names(root: Path, dirs: list[Path], configs: dict[Path, dict[str, Any]], group: str) -> dict[Path, str]:
+def _curve_names(root: Path, configs: dict[Path, dict[str, Any]], group: str) -> dict[Path, str]:
     """The curve each run folder belongs to. `group="label"`: its label, with its settings
     (`run_settings_label`) in brackets when runs of one label below `root` were made with other
     settings (they are never averaged into one curve); `group="folder"`: the first folder below
     `root` it lies in (a folder of links named by the user: "paper reach/...") and its label."""
+    dirs = list(configs)
     labels = {d: str(configs[d].get("label", configs[d].get("method", "?"))) for d in dirs}
     if group == "folder":
         return {d: f"{d.relative_to(root).parts[0]}: {labels[d]}" if d != root else labels[d] for d in dirs}
@@ -115,7 +116,7 @@ def load_curves(root: Path, metric: str = "return", group: str = "label") -> Cur
             data.skipped.append(f"skipping run folder {d}: {type(e).__name__}: {e}")
             continue
         configs[d] = cfg
-    names = _curve_names(Path(root), list(configs), configs, group)
+    names = _curve_names(Path(root), configs, group)
     for d, cfg in configs.items():
         try:
             key = (names[d], str(cfg["category"]))

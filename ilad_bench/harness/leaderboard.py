@@ -246,6 +246,17 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False,
     return list(updated), warnings
 
 
+def _profile_files(files: list[tuple[Path, dict[str, Any]]], profile: str) -> list[tuple[Path, dict[str, Any]]]:
+    """The results files of `profile` among `files`; an IladBenchError naming the leaderboard's
+    profiles when there are none."""
+    mine = [(p, d) for p, d in files if d["profile"] == profile]
+    if not mine:
+        known = sorted({d["profile"] for _, d in files})
+        raise IladBenchError(f"no results file has profile {profile!r}; the leaderboard's profiles are: "
+                             + ", ".join(repr(k) for k in known))
+    return mine
+
+
 def set_note(profile: str, text: str, methods: list[str] | None = None,
              root: Path | None = None) -> list[Path]:
     """Set the note of a profile's results files (shown under the profile's tables in the README;
@@ -254,11 +265,7 @@ def set_note(profile: str, text: str, methods: list[str] | None = None,
     an IladBenchError naming the known ones, with every file left as it was."""
     root = root or paths.leaderboard_dir()
     files = load_all(root)
-    known = sorted({d["profile"] for _, d in files})
-    if profile not in known:
-        raise IladBenchError(f"no results file has profile {profile!r}; the leaderboard's profiles are: "
-                             + ", ".join(repr(k) for k in known))
-    mine = [(p, d) for p, d in files if d["profile"] == profile]
+    mine = _profile_files(files, profile)
     have = sorted({d["method"] for _, d in mine})
     unknown = sorted(set(methods or []) - set(have))
     if unknown:
@@ -295,16 +302,11 @@ def rename_profile(old: str, new: str, root: Path | None = None) -> list[Path]:
     root = root or paths.leaderboard_dir()
     new = new.strip()
     files = load_all(root)
-    known = sorted({d["profile"] for _, d in files})
-    if old not in known:
-        raise IladBenchError(f"no results file has profile {old!r}; the leaderboard's profiles are: "
-                             + ", ".join(repr(k) for k in known))
+    mine = _profile_files(files, old)
     if not new or new == old:
         raise IladBenchError(f"give a new profile name other than {old!r} (e.g. '{old}-old')")
     moves: dict[Path, tuple[Path, dict[str, Any]]] = {}
-    for p, d in files:
-        if d["profile"] != old:
-            continue
+    for p, d in mine:
         target = file_for(d["method"], d["variant"], new, root)
         if target.exists() or target in {t for t, _ in moves.values()}:
             raise IladBenchError(f"{_show(target)} exists: profile {new!r} already has {d['label']} rows; "
