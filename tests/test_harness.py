@@ -115,6 +115,47 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
     assert not (rd / "failed.json").exists() and (rd / "log.txt").read_bytes() == log_before
 
 
+def test_a_method_without_demos_is_not_hashed_by_the_demo_settings(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    import json
+
+    from ilad_bench.harness import leaderboard
+    from ilad_bench.harness.common import result_relevant
+    from ilad_bench.io import hash_json
+
+    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=2")) == 0
+    rd = tmp_path / "toy" / "bottle" / "seed0"
+    cfg = read_json(rd / "config.json")
+    assert cfg["uses_demos"] is False and "demos" in cfg["profile"]  # recorded, not hashed
+    now, before_s29, legacy = leaderboard.config_settings_hashes(cfg)
+    assert now != before_s29 and leaderboard.settings_hash(rd) == now
+    # another demo setting is the same configuration for a method that uses no demos: skipped
+    capsys.readouterr()
+    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=2", "demos.lam=3")) == 0
+    assert "skipped" in capsys.readouterr().err
+    other = read_json(rd / "config.json")
+    assert leaderboard.config_settings_hash({**other, "profile": {**other["profile"], "demos": {**other["profile"]["demos"], "lam": 3.0}}}) == now
+    # a folder of the rule before session 29 (no uses_demos, [demos] in both hashes) is the same run ...
+    old_cfg = {k: v for k, v in cfg.items() if k not in ("uses_demos", "config_hash")}
+    old_hash = hash_json(result_relevant(old_cfg))
+    assert old_hash != cfg["config_hash"] and leaderboard.config_settings_hash(old_cfg) == before_s29
+    (rd / "config.json").write_text(json.dumps({**old_cfg, "config_hash": old_hash}))
+    res = read_json(rd / "eval_test.json")
+    (rd / "eval_test.json").write_text(json.dumps({**res, "config_hash": old_hash}))
+    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=2")) == 0
+    assert "skipped" in capsys.readouterr().err
+    # ... with its own demo settings only: by that rule another [demos] was another run
+    (rd / "config.json").write_text(json.dumps({**old_cfg, "config_hash": old_hash}))
+    with pytest.raises(IladBenchError, match="different configuration"):
+        from ilad_bench.harness.job import _run_job
+
+        _run_job(run_cmd.make_jobs(run_cmd.tyro.cli(run_cmd.RunConfig, args=_run_args(tmp_path, "method.toy.iterations=2", "demos.lam=3")))[0])
+    # the result alone (config.json deleted) proves the old rule's folder too
+    (rd / "config.json").unlink()
+    assert run_cmd.main(_run_args(tmp_path, "method.toy.iterations=2")) == 0
+    assert "skipped" in capsys.readouterr().err
+    assert legacy == leaderboard.config_settings_hash(old_cfg, legacy=True)
+
+
 def test_checkpoint_store_skips_damaged_newest_and_restores_rng(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     store = FileCheckpointStore(tmp_path, keep=3, rng=rng)

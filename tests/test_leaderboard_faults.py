@@ -237,6 +237,42 @@ def test_how_a_job_ran_does_not_split_a_row_and_legacy_hashes_still_match(board:
         leaderboard.add([tmp_path / "other"], root=board)
 
 
+def _with_demos(rd: Path, uses_demos: bool | None, lam: float) -> Path:
+    cfg = read_json(rd / "config.json")
+    cfg = {k: v for k, v in cfg.items() if k != "uses_demos"} | ({} if uses_demos is None else {"uses_demos": uses_demos})
+    atomic_write_json(rd / "config.json", {**cfg, "profile": {**cfg["profile"], "demos": {"num": 20, "lam": lam}}})
+    return rd
+
+
+def test_rows_of_methods_without_demos_ignore_the_demo_settings_and_keep_earlier_rows(board: Path, tmp_path: Path) -> None:
+    target = leaderboard.file_for("rl", "", "quick", board)
+    # RL rows added before session 29 hashed [demos] (no uses_demos in their config.json)
+    old = _with_demos(_write_run(tmp_path / "old", "rl", "RL", "bottle", 1, 0.1), None, 5.0)
+    leaderboard.add([tmp_path / "old"], root=board, replace=True)
+    assert [e["seed"] for e in read_json(target)["runs"]] == [1]
+    # today's RL runs leave [demos] out of their settings hash: one with other demo settings
+    # hashes alike; the one whose demo settings are the old row's also matches it by the old rule
+    same = _with_demos(_write_run(tmp_path / "same", "rl", "RL", "bottle", 2, 0.2), False, 5.0)
+    lam = _with_demos(_write_run(tmp_path / "lam", "rl", "RL", "bottle", 3, 0.3), False, 100.0)
+    assert leaderboard.settings_hash(same) == leaderboard.settings_hash(lam) != leaderboard.settings_hash(old)
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError, match="holds 1 run.* other settings"):  # the old row cannot prove RL's settings
+        leaderboard.add([tmp_path / "lam"], root=board)
+    assert _snapshot(board) == before
+    leaderboard.add([tmp_path / "same"], root=board)
+    leaderboard.add([tmp_path / "lam"], root=board, replace=True)  # drops only the old-rule row
+    assert [e["seed"] for e in read_json(target)["runs"]] == [2, 3]
+    # a method that learns from demos is split by them, as before
+    dapg = leaderboard.file_for("dapg_pc", "", "quick", board)
+    _with_demos(_write_run(tmp_path / "d10", "dapg_pc", "DAPG+PC", "bottle", 1, 0.1), True, 5.0)
+    d100 = _with_demos(_write_run(tmp_path / "d100", "dapg_pc", "DAPG+PC", "bottle", 2, 0.1), True, 100.0)
+    leaderboard.add([tmp_path / "d10"], root=board, replace=True)
+    assert leaderboard.settings_hash(d100) != leaderboard.settings_hash(tmp_path / "d10" / "dapg_pc" / "bottle" / "seed1")
+    with pytest.raises(IladBenchError, match="other settings"):
+        leaderboard.add([tmp_path / "d100"], root=board)
+    assert [e["seed"] for e in read_json(dapg)["runs"]] == [1]
+
+
 def test_torch_threads_split_a_row_except_at_the_one_every_earlier_run_had(tmp_path: Path) -> None:
     from ilad_bench.profiles import changes_results, profile_label
 

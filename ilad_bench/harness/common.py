@@ -35,23 +35,33 @@ def slug(text: str) -> str:
     return re.sub(r"[^a-z0-9.]+", "-", text.lower()).strip("-")
 
 
+#: The config.json key (since session 29) that says whether the run's method learns from demos
+#: (`MethodSpec.needs_demos`); when false, the profile's `[demos]` section is not hashed.
+USES_DEMOS = "uses_demos"
+
+
 def settings_view(config: dict[str, Any]) -> dict[str, Any]:
     """A run's resolved config as the hashes see it: the profile cut to the run's own method
     (`profiles.for_method`; earlier runs stored every method's section) and the `NEW_DEFAULTS`
-    left out at their default value."""
+    left out at their default value; without `uses_demos`, which `result_relevant` reads."""
     prof = without_new_defaults(for_method(config["profile"], config["method"]), NEW_DEFAULTS)
-    return {**{k: v for k, v in config.items() if k != "config_hash"}, "profile": prof}
+    return {**{k: v for k, v in config.items() if k not in ("config_hash", USES_DEMOS)}, "profile": prof}
 
 
-def result_relevant(config: dict[str, Any]) -> dict[str, Any]:
+def result_relevant(config: dict[str, Any], demos_hashed: bool = False) -> dict[str, Any]:
     """What of a run's config can change its result (`settings_view` without the overrides'
     wording, without `profiles.NOT_HASHED`, how a job runs, and without `HASHED_AWAY_FROM` at
-    its old value): what the config hash covers."""
+    its old value): what the config hash covers. A run whose method uses no demos (config.json's
+    `uses_demos` false) is hashed without the profile's `[demos]` section, so a change of the demo
+    settings leaves RL's and the oracle's hashes alone; `demos_hashed=True` is the rule before
+    session 29, which hashed every run's `[demos]` (the hashes of those run folders and rows)."""
     view = settings_view(config)
     prof = without_new_defaults({k: v for k, v in view["profile"].items() if k != "overrides"}, HASHED_AWAY_FROM)
     for section, keys in NOT_HASHED.items():
         for k in keys:
             prof.get(section, {}).pop(k, None)
+    if config.get(USES_DEMOS) is False and not demos_hashed:
+        prof.pop("demos", None)
     return {**view, "profile": prof}
 
 

@@ -32,7 +32,7 @@ from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger, append_lo
 from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_DELTA, PAPER_NUM_DEMOS
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.harness import provenance
-from ilad_bench.harness.common import NEW_DEFAULTS, RESULT_FILE, fmt_s, result_relevant, slug
+from ilad_bench.harness.common import NEW_DEFAULTS, RESULT_FILE, USES_DEMOS, fmt_s, result_relevant, slug
 from ilad_bench.harness.evaluate import evaluate_split
 from ilad_bench.io import atomic_write_json, atomic_write_text, file_lock, hash_json, read_json
 from ilad_bench.profiles import method_config
@@ -427,10 +427,11 @@ def hand_interface() -> dict[str, Any]:
     return fa.interface_key(fa.CONTROL_MODE)
 
 
-def _rehash(config: dict[str, Any]) -> str | None:
-    """The config hash of a stored config.json under today's rules (None if it is malformed)."""
+def _rehash(config: dict[str, Any], demos_hashed: bool = False) -> str | None:
+    """The config hash of a stored config.json under today's rules, or with `demos_hashed` the
+    rule before session 29 (`result_relevant`); None if it is malformed."""
     try:
-        return hash_json(result_relevant(config))
+        return hash_json(result_relevant(config, demos_hashed))
     except (KeyError, TypeError, AttributeError):
         return None
 
@@ -528,14 +529,14 @@ def _run_job(job: Job, resolved: tuple[MethodSpec, Any, str, Path] | None = None
         lock.release()
 
 
-def _unreadable_config(run_dir: Path, config: dict[str, Any], config_hash: str) -> None:
+def _unreadable_config(run_dir: Path, config: dict[str, Any], config_hash: str, known: set[str | None]) -> None:
     """config.json of `run_dir` is unreadable or missing: rebuild it when the folder provably holds this
-    configuration's run (a finished result carrying the same hash), refuse otherwise."""
+    configuration's run (a finished result carrying one of its `known` hashes), refuse otherwise."""
     try:
         res = read_json(run_dir / RESULT_FILE)
     except (OSError, ValueError):
         res = None
-    if isinstance(res, dict) and res.get("config_hash") == config_hash:
+    if isinstance(res, dict) and res.get("config_hash") in known:
         atomic_write_json(run_dir / "config.json", {**config, "config_hash": config_hash})
         return
     raise RunFolderRefused(f"{run_dir / 'config.json'} is unreadable or missing, so nothing says which configuration this folder's "
@@ -544,7 +545,8 @@ def _unreadable_config(run_dir: Path, config: dict[str, Any], config_hash: str) 
 
 def run_config(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> dict[str, Any]:
     """The run folder's config.json (without its config_hash): method, variant and row label,
-    category, seed, the resolved profile, the method's resolved config and the hand interface.
+    category, seed, the resolved profile, the method's resolved config, whether it uses demos
+    (`uses_demos`: when not, the profile's `[demos]` is not hashed) and the hand interface.
     `resolved` is `job.resolve()`."""
     spec, cfg, variant, _ = resolved
     return {
@@ -556,6 +558,7 @@ def run_config(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> dict[st
         "seed": job.seed,
         "profile": job.profile,
         "method_config": dataclasses.asdict(cfg),
+        USES_DEMOS: bool(spec.needs_demos(cfg)),
         "interface": hand_interface(),
     }
 
@@ -580,24 +583,26 @@ def _check_folder(run_dir: Path, config: dict[str, Any]) -> tuple[str, dict[str,
     unreadable or deleted config.json is rebuilt only when the result proves it
     (`_unreadable_config`)."""
     config_hash = hash_json(result_relevant(config))
+    before_s29 = _rehash(config, demos_hashed=True)  # every run hashed [demos]; differs only without demos
     cfg_file = run_dir / "config.json"
-    known_hashes = {config_hash}
+    known_hashes = {config_hash, before_s29}
     if cfg_file.exists():
         try:
             old = read_json(cfg_file)
             if not isinstance(old, dict):
                 raise ValueError("not a JSON object")
         except ValueError:
-            _unreadable_config(run_dir, config, config_hash)
+            _unreadable_config(run_dir, config, config_hash, known_hashes)
             old = {"config_hash": config_hash}
         # re-hashed from its content: folders written before a hash change are still recognized
-        if config_hash not in (old.get("config_hash"), _rehash(old)):
+        if (config_hash not in (old.get("config_hash"), _rehash(old))
+                and before_s29 not in (old.get("config_hash"), _rehash(old, demos_hashed=True))):
             raise RunFolderRefused(
                 f"{run_dir} holds a run with a different configuration; use another --out, or delete the folder to restart it"
             )
         known_hashes.add(old.get("config_hash"))
     elif (run_dir / RESULT_FILE).exists() or (run_dir / "checkpoints").exists():
-        _unreadable_config(run_dir, config, config_hash)  # config.json deleted: the same rule
+        _unreadable_config(run_dir, config, config_hash, known_hashes)  # config.json deleted: the same rule
     if not is_done(run_dir):
         return config_hash, None
     res = read_json(run_dir / RESULT_FILE)

@@ -86,22 +86,29 @@ def settings_hash(run_dir: Path, legacy: bool = False) -> str:
     """Hash of what of a run's resolved configuration can change its result (`result_relevant`,
     what the config hash covers) without its seed and category: equal for every run of one table
     row. `legacy`: the rule of entries added before session 9, which also hashed the overrides'
-    wording and how a job runs (`harness.cores_per_job`, ...); `add` accepts a match by either."""
-    try:
-        config = read_json(Path(run_dir) / "config.json")
-    except (OSError, ValueError) as e:
-        raise IladBenchError(_one_line(f"{_show(Path(run_dir) / 'config.json')} unreadable: {e}")) from e
-
+    wording and how a job runs (`harness.cores_per_job`, ...); `add` accepts a match by any rule
+    (`settings_hashes`)."""
+    config = _run_json(run_dir, "config.json")
     try:
         return config_settings_hash(config, legacy)
     except (KeyError, TypeError, AttributeError) as e:
         raise IladBenchError(f"{_show(Path(run_dir) / 'config.json')} lacks {e} (not a run folder of this suite?)") from e
 
 
-def config_settings_hash(config: dict[str, Any], legacy: bool = False) -> str:
-    """`settings_hash` of a run's config.json content `config` (same rules)."""
-    view = settings_view(config) if legacy else result_relevant(config)
+def config_settings_hash(config: dict[str, Any], legacy: bool = False, demos_hashed: bool = False) -> str:
+    """`settings_hash` of a run's config.json content `config` (same rules); `demos_hashed`: the
+    rule of entries added before session 29, which hashed the `[demos]` of methods without demos
+    too (`common.result_relevant`)."""
+    view = settings_view(config) if legacy else result_relevant(config, demos_hashed)
     return hash_json({k: v for k, v in view.items() if k not in ("seed", "category")})
+
+
+def config_settings_hashes(config: dict[str, Any]) -> tuple[str, str, str]:
+    """The settings hashes by which a row's entries may name a run of `config`: today's rule, the
+    rule before session 29 (`[demos]` hashed for every method) and the legacy one (before
+    session 9). The first two are equal for a method that learns from demos."""
+    return (config_settings_hash(config), config_settings_hash(config, demos_hashed=True),
+            config_settings_hash(config, legacy=True))
 
 
 def _run_json(run_dir: Path, name: str) -> dict[str, Any]:
@@ -202,7 +209,7 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False,
         incoming = {e["settings_hash"] for e in new}
         if len(incoming) > 1:
             raise IladBenchError(f"the runs for {path.name} were made with {len(incoming)} different settings; add them from separate --out folders")
-        same = incoming | {settings_hash(r.run_dir, legacy=True) for r in rs}  # entries hashed by the earlier rule
+        same = {h for r in rs for h in config_settings_hashes(_run_json(r.run_dir, "config.json"))}  # entries hashed by earlier rules
         stale = [e for e in data["runs"] if e.get("settings_hash") not in same]
         if stale and not replace:
             raise IladBenchError(
@@ -338,8 +345,8 @@ def load_all(root: Path | None = None) -> list[tuple[Path, dict[str, Any]]]:
     return out
 
 
-def profile_settings_hashes(method: str, profile: str) -> tuple[str, str]:
-    """The settings hashes (`settings_hash` by the current rule, then by the legacy one) that a run of
+def profile_settings_hashes(method: str, profile: str) -> tuple[str, str, str]:
+    """The settings hashes (`config_settings_hashes`: today's rule, then the earlier ones) that a run of
     `method` under built-in `profile` as it resolves today, with no overrides, would have: its
     config.json built as `run` builds it (`harness.job.run_config`), without running. The same
     for every category and seed (the hashes leave them out)."""
@@ -348,8 +355,7 @@ def profile_settings_hashes(method: str, profile: str) -> tuple[str, str]:
 
     spec = resolve_method(method)
     job = Job(method=method, category="", seed=0, profile=scoped_profile(spec, load_profile(profile)), out=str(Path.cwd()))
-    config = run_config(job, job.resolve())
-    return config_settings_hash(config), config_settings_hash(config, legacy=True)
+    return config_settings_hashes(run_config(job, job.resolve()))
 
 
 def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[str], list[str]]:
