@@ -218,6 +218,12 @@ NOT_HASHED: dict[str, tuple[str, ...]] = {
 }
 
 
+def is_demo_setting(item: str) -> bool:
+    """Whether override `section.key=value` sets the `[demos]` section (`demos.lam=100`): it changes
+    nothing of a method that learns from no demos, which is hashed without it."""
+    return setting_path(item)[0] == "demos"
+
+
 def changes_results(item: str) -> bool:
     """Whether override `section.key=value` can change a result (False for `NOT_HASHED` settings)."""
     parts = setting_path(item)

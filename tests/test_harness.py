@@ -134,6 +134,16 @@ def test_a_method_without_demos_is_not_hashed_by_the_demo_settings(tmp_path: Pat
     assert "skipped" in capsys.readouterr().err
     other = read_json(rd / "config.json")
     assert leaderboard.config_settings_hash({**other, "profile": {**other["profile"], "demos": {**other["profile"]["demos"], "lam": 3.0}}}) == now
+    # ... and its results' profile label and curve name leave the demo override out (a method
+    # that learns from demos keeps it: there it changes the run)
+    from ilad_bench.harness.curves import run_settings_label
+    from ilad_bench.harness.job import unlabelled_overrides
+
+    job = run_cmd.make_jobs(run_cmd.tyro.cli(run_cmd.RunConfig, args=_run_args(tmp_path, "method.toy.iterations=2", "demos.lam=3")))[0]
+    spec, _, variant, _ = job.resolve()
+    assert "demos.lam=3" in job.profile["overrides"] and "demos.lam=3" not in unlabelled_overrides(spec, job.profile, variant)
+    assert "demos.lam=3" not in run_settings_label({**cfg, "profile": job.profile})
+    assert "demos.lam=3" in run_settings_label({**cfg, "uses_demos": True, "profile": job.profile})
     # a folder of the rule before session 29 (no uses_demos, [demos] in both hashes) is the same run ...
     old_cfg = {k: v for k, v in cfg.items() if k not in ("uses_demos", "config_hash")}
     old_hash = hash_json(result_relevant(old_cfg))

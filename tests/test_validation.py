@@ -191,7 +191,8 @@ def test_a_variant_without_out_gets_a_run_root_of_its_own(tmp_path: Path, monkey
     """Without --out, overrides that change a result but not the row label (`demos.lam=100`) put a
     job under runs/<profile>-custom-<hash> (never into the profile's own folders, where it would
     be refused); how a job runs and what the label shows keep runs/<profile>; the hash ignores
-    the order of the overrides; in a sweep, another method's override leaves a job where it was."""
+    the order of the overrides; in a sweep, another method's override leaves a job where it was,
+    and so does a demo setting for a method without demos."""
     monkeypatch.setenv("ILAD_BENCH_RUNS", str(tmp_path))
 
     def outs(*settings: str, methods: tuple[str, ...] = ("ilad", "rl")) -> dict[str, str]:
@@ -202,7 +203,11 @@ def test_a_variant_without_out_gets_a_run_root_of_its_own(tmp_path: Path, monkey
     assert outs() == {"ilad": "quick", "rl": "quick"}
     assert outs("harness.cores_per_job=1", "method.ilad.lambda0_prime=0") == {"ilad": "quick", "rl": "quick"}
     variant = outs("demos.lam=100", "harness.eval_trials=20")
-    assert re.fullmatch(r"quick-custom-[0-9a-f]{8}", variant["ilad"]) and variant["rl"] == variant["ilad"]  # as the labels
+    assert re.fullmatch(r"quick-custom-[0-9a-f]{8}", variant["ilad"])
+    # RL learns from no demos: a demo setting is no variant of it (nor in its hash or label)
+    assert variant["rl"] == outs("harness.eval_trials=20")["rl"] != variant["ilad"]
+    lam = outs("demos.lam=100")
+    assert lam["rl"] == "quick" and lam["ilad"].startswith("quick-custom-")
     assert outs("harness.eval_trials=20", "demos.lam=100") == variant
     assert outs("demos.lam=100", "harness.eval_trials=30")["ilad"] != variant["ilad"]
     only_ilad = outs("method.ilad.iterations=5")

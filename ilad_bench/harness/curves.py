@@ -72,13 +72,16 @@ def curve_metric(name: str) -> CurveMetric:
 
 def run_settings_label(cfg: dict[str, Any]) -> str:
     """A run's profile and the overrides that change results (`profiles.profile_label`), from
-    its config.json content; "" when the config does not say."""
-    from ilad_bench.profiles import profile_label
+    its config.json content; "" when the config does not say. A run that used no demos
+    (`uses_demos` false) leaves its `demos.*` overrides out: they changed nothing of it."""
+    from ilad_bench.profiles import is_demo_setting, profile_label
 
     prof = cfg.get("profile")
     if not isinstance(prof, dict) or not prof.get("profile"):
         return ""
-    return profile_label(str(prof["profile"]), [str(o) for o in prof.get("overrides") or []])
+    overrides = [str(o) for o in prof.get("overrides") or []]
+    unused = [o for o in overrides if is_demo_setting(o)] if cfg.get("uses_demos") is False else []
+    return profile_label(str(prof["profile"]), overrides, unused)
 
 
 def _curve_names(root: Path, configs: dict[Path, dict[str, Any]], group: str) -> dict[Path, str]:

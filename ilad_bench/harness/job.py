@@ -109,17 +109,20 @@ def variant_label(spec: MethodSpec, cfg: Any, prof: dict[str, Any]) -> str:
 def overrides_in_label(spec: MethodSpec, prof: dict[str, Any], variant: str) -> list[str]:
     """The profile's overrides that the row label already shows: without any one of them the
     variant label would differ (`method.ilad.lambda0_prime=0` gives "lambda0'=0", `--demos 100`
-    "100 demos"). Results leave them out of their profile label (`profiles.profile_label`), so an
-    ablation run with `--set` is a row of its profile's table, not a profile of its own. Only
-    built-in profiles are re-resolved; for a profile file every override stays in the label."""
-    from ilad_bench.profiles import available_profiles, changes_results, load_profile
+    "100 demos"); and, for a method that learns from no demos, its `demos.*` overrides, which
+    change nothing of its run (nor its hash, `common.result_relevant`). Results leave them out of
+    their profile label (`profiles.profile_label`), so an ablation run with `--set` is a row of its
+    profile's table, not a profile of its own. Only built-in profiles are re-resolved; for a
+    profile file every other override stays in the label."""
+    from ilad_bench.profiles import available_profiles, changes_results, is_demo_setting, load_profile
 
     overrides = list(prof.get("overrides", []))
+    unused = [] if spec.needs_demos(build_config(spec, prof)) else [o for o in overrides if is_demo_setting(o)]
     if prof.get("profile") not in available_profiles():
-        return []
-    shown = []
+        return unused
+    shown = list(unused)
     for o in overrides:
-        if not changes_results(o):
+        if not changes_results(o) or o in unused:
             continue
         try:
             without = load_profile(str(prof["profile"]), [x for x in overrides if x != o])
