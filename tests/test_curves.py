@@ -144,3 +144,22 @@ def test_runs_of_one_label_on_other_settings_are_separate_curves_or_grouped_by_f
     assert list(curves.load_curves(tmp_path, "success").curves) == [("ILAD", "bottle")]
     with pytest.raises(IladBenchError, match="unknown curve grouping 'seed'"):
         curves.load_curves(tmp_path, "success", group="seed")
+
+
+def test_a_legend_of_long_names_goes_below_the_panel_and_short_ones_stay_inside() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (short, long) = plt.subplots(1, 2, figsize=(8.4, 3.4))
+    for ax, names in ((short, ["RL", "ILAD (T=50, 20 demos)"]),
+                      (long, ["paper reach: ILAD (T=50, 20 demos) [cpu + demos.grasp_trials=4]", "s22: ILAD"])):
+        for i, name in enumerate(names):
+            ax.plot([0, 1], [i, i + 1], label=name)
+        curves._legend(ax)
+    fig.canvas.draw()
+    inside, below = short.get_legend().get_window_extent(), long.get_legend().get_window_extent()
+    assert short.get_window_extent().y0 <= inside.y0 and inside.y1 <= short.get_window_extent().y1
+    assert below.y1 <= long.get_window_extent().y0  # under the axes: it covers no curve
+    plt.close(fig)

@@ -177,6 +177,21 @@ def legend_name(label: str, runs: int, finished: int) -> str:
     return f"{label} (n={runs}" + (f", {runs - finished} unfinished)" if finished < runs else ")")
 
 
+#: Legend entries longer than this (characters), or more entries than `LEGEND_INSIDE_MAX`, go
+#: below the panel instead of over the curves (long names: a selection of folders, settings).
+LEGEND_INSIDE_CHARS = 40
+LEGEND_INSIDE_MAX = 4
+
+
+def _legend(ax: Any) -> None:
+    """The panel's legend: inside for a few short entries, else below the axes."""
+    _, names = ax.get_legend_handles_labels()
+    if len(names) <= LEGEND_INSIDE_MAX and max((len(n) for n in names), default=0) <= LEGEND_INSIDE_CHARS:
+        ax.legend(fontsize=7)
+    else:
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=1, frameon=False)
+
+
 def plot(data: CurveData, out: Path, metric: str = "return", normalize: bool | None = None) -> Path:
     """Draw one panel per category (Agg backend) and save to `out`. For a metric `with_test`
     (success), each label names its mean final test success, and reference methods are dashed
@@ -212,12 +227,12 @@ def plot(data: CurveData, out: Path, metric: str = "return", normalize: bool | N
         ax.set_title(cat.capitalize())
         ax.set_xlabel("iteration")
         ax.set_ylabel(ylabel)
-        ax.legend(fontsize=7)
+        _legend(ax)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     from ilad_bench.io import atomic_path
 
     with atomic_path(out) as tmp:
-        fig.savefig(tmp, format=out.suffix.lstrip(".") or "png", dpi=120)
+        fig.savefig(tmp, format=out.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
     plt.close(fig)
     return out
