@@ -347,6 +347,24 @@ def test_rename_files_a_profiles_rows_under_a_new_name_and_refuses_merges(board:
     assert {d["profile"] for _, d in leaderboard.load_all(board)} == {"quick-s27", "quick-old"}
 
 
+def test_rename_of_some_methods_and_into_a_builtin_profile_only_with_its_settings(board: Path) -> None:
+    rl, dapg = leaderboard.file_for("rl", "", "quick", board), leaderboard.file_for("dapg_pc", "", "quick", board)
+    before = _snapshot(board)
+    with pytest.raises(IladBenchError, match="has no results of method.* ilad; its methods are: dapg_pc, rl"):
+        leaderboard.rename_profile("quick", "quick-x", root=board, methods=["ilad"])
+    # the rows were not made with built-in profile cpu's settings: refused, nothing written
+    with pytest.raises(IladBenchError, match="other settings than built-in profile 'cpu'"):
+        leaderboard.rename_profile("quick", "cpu", root=board, methods=["rl"])
+    assert _snapshot(board) == before
+    # only RL moves; with cpu's settings hash (today's rule or an earlier one) it may take the name
+    data = read_json(rl)
+    expected = leaderboard.profile_settings_hashes("rl", "cpu")
+    atomic_write_json(rl, {**data, "runs": [{**e, "settings_hash": expected[1]} for e in data["runs"]]})
+    assert leaderboard.rename_profile("quick", "cpu", root=board, methods=["rl"]) == [leaderboard.file_for("rl", "", "cpu", board)]
+    assert not rl.exists() and dapg.exists()
+    assert {(d["method"], d["profile"]) for _, d in leaderboard.load_all(board)} == {("rl", "cpu"), ("dapg_pc", "quick")}
+
+
 def test_readme_lists_the_profiles_with_links_to_their_sections(board: Path, tmp_path: Path) -> None:
     assert leaderboard.heading_anchor("Profile `cpu (demos 0bffb083)`") == "profile-cpu-demos-0bffb083"
     assert leaderboard.heading_anchor("Profile `quick + method.rl.kl_target=0.05`") == "profile-quick--methodrlkl_target005"

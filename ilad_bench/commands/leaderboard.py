@@ -45,15 +45,19 @@ class NoteConfig:
 
 @dataclasses.dataclass
 class RenameConfig:
-    """File every results file of a profile under another profile name (the files' "profile" and
-    their names), e.g. a built-in profile's rows before the profile changed, so that the bare
-    name is free for runs of the profile as it is now. Then regenerate the README. Refuses, with
-    every file left as it was, when the new name already has rows of one of the methods."""
+    """File every results file of a profile (or only --methods') under another profile name (the
+    files' "profile" and their names), e.g. a built-in profile's rows before the profile changed,
+    so that the bare name is free for runs of the profile as it is now. Then regenerate the
+    README. Refuses, with every file left as it was, when the new name already has rows of one of
+    the methods, or is a built-in profile whose settings the rows were not made with."""
 
     old: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="OLD")]
     """The profile, as its section title shows it, e.g. "cpu"."""
     new: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="NEW")]
-    """The name to file its rows under, e.g. "cpu-s27"."""
+    """The name to file its rows under, e.g. "cpu-s27"; a built-in profile's name only for rows
+    whose settings hash is that profile's today (what `leaderboard check` tests)."""
+    methods: tuple[str, ...] = ()
+    """Only the results files of these methods (default: every method of the profile)."""
 
 
 @dataclasses.dataclass
@@ -101,7 +105,7 @@ def rename_main(argv: list[str]) -> int:
     from ilad_bench.harness import leaderboard
 
     cfg = tyro.cli(RenameConfig, args=argv, prog="ilad-bench leaderboard rename")
-    for p in leaderboard.rename_profile(cfg.old, cfg.new):
+    for p in leaderboard.rename_profile(cfg.old, cfg.new, methods=list(cfg.methods)):
         print(f"wrote {p}")
     print(f"wrote {paths.leaderboard_dir() / 'README.md'}")
     return 0

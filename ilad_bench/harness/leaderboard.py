@@ -264,6 +264,18 @@ def _profile_files(files: list[tuple[Path, dict[str, Any]]], profile: str) -> li
     return mine
 
 
+def _of_methods(mine: list[tuple[Path, dict[str, Any]]], profile: str,
+                methods: list[str] | None) -> list[tuple[Path, dict[str, Any]]]:
+    """The files of `mine` (profile `profile`'s) of `methods` (None or empty: all); an
+    IladBenchError naming the profile's methods when one of `methods` has none."""
+    have = sorted({d["method"] for _, d in mine})
+    unknown = sorted(set(methods or []) - set(have))
+    if unknown:
+        raise IladBenchError(f"profile {profile!r} has no results of method(s) {', '.join(unknown)}; "
+                             f"its methods are: {', '.join(have)}")
+    return [(p, d) for p, d in mine if not methods or d["method"] in methods]
+
+
 def set_note(profile: str, text: str, methods: list[str] | None = None,
              root: Path | None = None) -> list[Path]:
     """Set the note of a profile's results files (shown under the profile's tables in the README;
@@ -272,17 +284,10 @@ def set_note(profile: str, text: str, methods: list[str] | None = None,
     an IladBenchError naming the known ones, with every file left as it was."""
     root = root or paths.leaderboard_dir()
     files = load_all(root)
-    mine = _profile_files(files, profile)
-    have = sorted({d["method"] for _, d in mine})
-    unknown = sorted(set(methods or []) - set(have))
-    if unknown:
-        raise IladBenchError(f"profile {profile!r} has no results of method(s) {', '.join(unknown)}; "
-                             f"its methods are: {', '.join(have)}")
+    mine = _of_methods(_profile_files(files, profile), profile, methods)
     text = _one_line(text)
     updated: dict[Path, dict[str, Any]] = {}
     for p, d in mine:
-        if methods and d["method"] not in methods:
-            continue
         data = copy.deepcopy(d)
         if text:
             data["notes"] = text  # in place when the file has a note: the key order is kept
@@ -298,18 +303,23 @@ def set_note(profile: str, text: str, methods: list[str] | None = None,
     return list(updated)
 
 
-def rename_profile(old: str, new: str, root: Path | None = None) -> list[Path]:
-    """File every results file of profile `old` under profile `new` (its "profile" field and its
-    file name, `file_for`); regenerate the README. Returns the files written. For a built-in
-    profile that changed: its earlier rows keep their runs under a name of their own (as
-    `cpu-s21`) while the bare name is free for runs of the profile as it is now. All or nothing
-    like `add`: an unknown `old`, an empty `new`, or a `new` that already has a results file of
-    one of the methods (rows must not merge: `add --profile` files runs into an existing one) is
-    an IladBenchError, with every file left as it was."""
+def rename_profile(old: str, new: str, root: Path | None = None, methods: list[str] | None = None) -> list[Path]:
+    """File every results file of profile `old` (or only those of `methods`) under profile `new`
+    (its "profile" field and its file name, `file_for`); regenerate the README. Returns the files
+    written. For a built-in profile that changed: its earlier rows keep their runs under a name of
+    their own (as `cpu-s21`) while the bare name is free for runs of the profile as it is now; and
+    rows whose settings are a built-in profile's as it is today can be filed under it (RL's rows
+    of `cpu (demos 0bffb083)`, a name given for the demo methods' demo bytes). All or nothing like
+    `add`: an unknown `old` or method, an empty `new`, a `new` that already has a results file of
+    one of the methods (rows must not merge: `add --profile` files runs into an existing one), or
+    a built-in `new` whose settings hash a run's does not match (`profile_settings_hashes`, what
+    `check` tests) is an IladBenchError, with every file left as it was."""
+    from ilad_bench.profiles import available_profiles
+
     root = root or paths.leaderboard_dir()
     new = new.strip()
     files = load_all(root)
-    mine = _profile_files(files, old)
+    mine = _of_methods(_profile_files(files, old), old, methods)
     if not new or new == old:
         raise IladBenchError(f"give a new profile name other than {old!r} (e.g. '{old}-old')")
     moves: dict[Path, tuple[Path, dict[str, Any]]] = {}
@@ -318,6 +328,14 @@ def rename_profile(old: str, new: str, root: Path | None = None) -> list[Path]:
         if target.exists() or target in {t for t, _ in moves.values()}:
             raise IladBenchError(f"{_show(target)} exists: profile {new!r} already has {d['label']} rows; "
                                  "choose another name (rows of two profiles must not merge)")
+        if new in available_profiles():
+            expected = profile_settings_hashes(d["method"], new)
+            other = [e for e in d["runs"] if e.get("settings_hash") not in expected]
+            if other:
+                raise IladBenchError(
+                    f"{_show(p)}: its {other[0]['category']} seed {other[0]['seed']} run was made with other settings than "
+                    f"built-in profile {new!r} resolves to today (settings hash {str(other[0].get('settings_hash'))[:12]}, "
+                    f"expected {expected[0][:12]}); file the rows under a name of their own")
         data = {**copy.deepcopy(d), "profile": new}
         validate(data, root)
         moves[p] = (target, data)
