@@ -87,7 +87,7 @@ def settings_hash(run_dir: Path, legacy: bool = False) -> str:
     what the config hash covers) without its seed and category: equal for every run of one table
     row. `legacy`: the rule of entries added before session 9, which also hashed the overrides'
     wording and how a job runs (`harness.cores_per_job`, ...); `add` accepts a match by any rule
-    (`settings_hashes`)."""
+    (`config_settings_hashes`)."""
     config = _run_json(run_dir, "config.json")
     try:
         return config_settings_hash(config, legacy)
