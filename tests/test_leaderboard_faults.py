@@ -365,6 +365,22 @@ def test_rename_of_some_methods_and_into_a_builtin_profile_only_with_its_setting
     assert {(d["method"], d["profile"]) for _, d in leaderboard.load_all(board)} == {("rl", "cpu"), ("dapg_pc", "quick")}
 
 
+def test_check_warns_of_a_label_of_profile_and_overrides_that_no_longer_resolves_to_its_runs(board: Path, tmp_path: Path) -> None:
+    label = "quick + method.rl.iterations=5"
+    _write_run(tmp_path / "x", "rl", "RL", "bottle", 1, 0.2)
+    leaderboard.add([tmp_path / "x"], root=board, profile=label)
+    problems, warnings = leaderboard.stale_profile_rows(leaderboard.load_all(board))
+    stale = [w for w in warnings if label in w]
+    assert len(stale) == 1 and "1 of its 1 runs" in stale[0] and "profile 'quick' changed" in stale[0]
+    # a run with what the label resolves to today is not warned of
+    path = leaderboard.file_for("rl", "", label, board)
+    data = read_json(path)
+    today = leaderboard.profile_settings_hashes("rl", "quick", ["method.rl.iterations=5"])
+    assert today != leaderboard.profile_settings_hashes("rl", "quick")
+    atomic_write_json(path, {**data, "runs": [{**e, "settings_hash": today[0]} for e in data["runs"]]})
+    assert not [w for w in leaderboard.stale_profile_rows(leaderboard.load_all(board))[1] if label in w]
+
+
 def test_readme_lists_the_profiles_with_links_to_their_sections(board: Path, tmp_path: Path) -> None:
     assert leaderboard.heading_anchor("Profile `cpu (demos 0bffb083)`") == "profile-cpu-demos-0bffb083"
     assert leaderboard.heading_anchor("Profile `quick + method.rl.kl_target=0.05`") == "profile-quick--methodrlkl_target005"

@@ -363,17 +363,38 @@ def load_all(root: Path | None = None) -> list[tuple[Path, dict[str, Any]]]:
     return out
 
 
-def profile_settings_hashes(method: str, profile: str) -> tuple[str, str, str]:
+def profile_settings_hashes(method: str, profile: str, overrides: list[str] | None = None) -> tuple[str, str, str]:
     """The settings hashes (`config_settings_hashes`: today's rule, then the earlier ones) that a run of
-    `method` under built-in `profile` as it resolves today, with no overrides, would have: its
-    config.json built as `run` builds it (`harness.job.run_config`), without running. The same
-    for every category and seed (the hashes leave them out)."""
+    `method` under built-in `profile` as it resolves today, with `overrides` (default none), would
+    have: its config.json built as `run` builds it (`harness.job.run_config`), without running. The
+    same for every category and seed (the hashes leave them out)."""
     from ilad_bench.harness.job import Job, resolve_method, run_config, scoped_profile
     from ilad_bench.profiles import load_profile
 
     spec = resolve_method(method)
-    job = Job(method=method, category="", seed=0, profile=scoped_profile(spec, load_profile(profile)), out=str(Path.cwd()))
+    job = Job(method=method, category="", seed=0, profile=scoped_profile(spec, load_profile(profile, list(overrides or []))),
+              out=str(Path.cwd()))
     return config_settings_hashes(run_config(job, job.resolve()))
+
+
+def _stale_label_warning(path: Path, data: dict[str, Any], builtin: set[str]) -> str | None:
+    """A warning when a results file's label is a built-in profile plus overrides ("quick +
+    method.rl.iterations=150") and that no longer resolves to its runs' settings: the profile
+    changed after they ran, so the label names other settings today. None when it does resolve
+    to them, or the label is no such thing."""
+    name, sep, rest = data["profile"].partition(" + ")
+    if not sep or name not in builtin:
+        return None
+    try:
+        expected = profile_settings_hashes(data["method"], name, rest.split())
+    except IladBenchError as err:
+        return f"{_show(path)}: label {data['profile']!r} not checked against profile {name!r}: {_one_line(err)}"
+    stale = [e for e in data["runs"] if e.get("settings_hash") not in expected]
+    if not stale:
+        return None
+    return (f"{_show(path)}: {len(stale)} of its {len(data['runs'])} runs were made with other settings than "
+            f"{data['profile']!r} resolves to today (profile {name!r} changed since they ran): the label names "
+            f"other settings now; file them under a name of their own (`ilad-bench leaderboard rename`)")
 
 
 def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[str], list[str]]:
@@ -381,13 +402,17 @@ def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[s
     (`quick`, `cpu`, ...): a run whose settings hash is not what that profile resolves to today
     means the profile changed after the run, and the row no longer says what `--profile NAME`
     gives. The fix is to file such runs under the old profile's own name (as `quick-60it`).
-    Files of methods not installed here cannot be checked: a warning each."""
+    Files of methods not installed here cannot be checked: a warning each; so is a file labelled
+    with a built-in profile plus overrides that no longer resolves to its runs' settings
+    (`_stale_label_warning`: rows of ablations kept from earlier sessions, not a failure)."""
     from ilad_bench.profiles import available_profiles
 
     builtin = set(available_profiles())
     problems, warnings = [], []
     for path, data in files:
         if data["profile"] not in builtin:
+            stale = _stale_label_warning(path, data, builtin)
+            warnings += [stale] if stale else []
             continue
         try:
             expected = profile_settings_hashes(data["method"], data["profile"])
