@@ -329,8 +329,7 @@ def rename_profile(old: str, new: str, root: Path | None = None, methods: list[s
             raise IladBenchError(f"{_show(target)} exists: profile {new!r} already has {d['label']} rows; "
                                  "choose another name (rows of two profiles must not merge)")
         if new in available_profiles():
-            expected = profile_settings_hashes(d["method"], new)
-            other = [e for e in d["runs"] if e.get("settings_hash") not in expected]
+            expected, other = runs_off_profile(d, new)
             if other:
                 raise IladBenchError(
                     f"{_show(p)}: its {other[0]['category']} seed {other[0]['seed']} run was made with other settings than "
@@ -377,6 +376,15 @@ def profile_settings_hashes(method: str, profile: str, overrides: list[str] | No
     return config_settings_hashes(run_config(job, job.resolve()))
 
 
+def runs_off_profile(data: dict[str, Any], profile: str,
+                     overrides: list[str] | None = None) -> tuple[tuple[str, str, str], list[dict[str, Any]]]:
+    """(the settings hashes built-in `profile` with `overrides` resolves to today for the method
+    of results file content `data`, `profile_settings_hashes`; the runs of `data` whose settings
+    hash is none of them)."""
+    expected = profile_settings_hashes(data["method"], profile, overrides)
+    return expected, [e for e in data["runs"] if e.get("settings_hash") not in expected]
+
+
 def _stale_label_warning(path: Path, data: dict[str, Any], builtin: set[str]) -> str | None:
     """A warning when a results file's label is a built-in profile plus overrides ("quick +
     method.rl.iterations=150") and that no longer resolves to its runs' settings: the profile
@@ -386,10 +394,9 @@ def _stale_label_warning(path: Path, data: dict[str, Any], builtin: set[str]) ->
     if not sep or name not in builtin:
         return None
     try:
-        expected = profile_settings_hashes(data["method"], name, rest.split())
+        _, stale = runs_off_profile(data, name, rest.split())
     except IladBenchError as err:
         return f"{_show(path)}: label {data['profile']!r} not checked against profile {name!r}: {_one_line(err)}"
-    stale = [e for e in data["runs"] if e.get("settings_hash") not in expected]
     if not stale:
         return None
     return (f"{_show(path)}: {len(stale)} of its {len(data['runs'])} runs were made with other settings than "
@@ -415,19 +422,18 @@ def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[s
             warnings += [stale] if stale else []
             continue
         try:
-            expected = profile_settings_hashes(data["method"], data["profile"])
+            expected, stale = runs_off_profile(data, data["profile"])
         except IladBenchError as err:
             warnings.append(f"{_show(path)} not checked against profile {data['profile']!r}: {_one_line(err)}")
             continue
-        for e in data["runs"]:
-            if e.get("settings_hash") not in expected:
-                problems.append(
-                    f"{_show(path)}: its {e['category']} seed {e['seed']} run (revision "
-                    f"{str(((e.get('provenance') or {}).get('git') or {}).get('revision'))[:7]}) was made with other "
-                    f"settings than profile {data['profile']!r} resolves to today (settings hash "
-                    f"{str(e.get('settings_hash'))[:12]}, expected {expected[0][:12]}): the profile changed "
-                    f"since. File the profile's rows under a name of their own (`ilad-bench leaderboard rename "
-                    f"{data['profile']} {data['profile']}-old`), or restore the profile")
+        for e in stale:
+            problems.append(
+                f"{_show(path)}: its {e['category']} seed {e['seed']} run (revision "
+                f"{str(((e.get('provenance') or {}).get('git') or {}).get('revision'))[:7]}) was made with other "
+                f"settings than profile {data['profile']!r} resolves to today (settings hash "
+                f"{str(e.get('settings_hash'))[:12]}, expected {expected[0][:12]}): the profile changed "
+                f"since. File the profile's rows under a name of their own (`ilad-bench leaderboard rename "
+                f"{data['profile']} {data['profile']}-old`), or restore the profile")
     return problems, warnings
 
 
