@@ -210,6 +210,26 @@ class FileCheckpointStore:
             return it, payload, harness
         return None
 
+    def load(self, iteration: int) -> dict[str, Any]:
+        """Method state of the checkpoint of `iteration`; a missing or unreadable one is an error
+        that lists the iterations this run still has."""
+        import torch
+
+        path = self.path(int(iteration))
+        have = self.iterations()
+        if not path.is_file():
+            raise IladBenchError(
+                f"{self.dir} has no checkpoint of iteration {iteration} (it has {', '.join(map(str, have)) or 'none'}); "
+                "a run keeps its newest harness.keep_checkpoints: train with --set harness.keep_checkpoints=N to keep more")
+        try:
+            payload = torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as e:  # noqa: BLE001 - reported with the file's name
+            raise IladBenchError(f"{path} is unreadable ({type(e).__name__}: {e}); it cannot be evaluated") from e
+        if not isinstance(payload, dict):
+            raise IladBenchError(f"{path} is damaged (not a checkpoint dict); it cannot be evaluated")
+        payload.pop(HARNESS_KEY, None)
+        return payload
+
     def fingerprint(self, iteration: int) -> dict[str, str]:
         """{"checkpoint": file name, "sha256": content hash} of the checkpoint of `iteration`
         (what train_done.json pins as the run's final policy)."""

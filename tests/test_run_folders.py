@@ -85,3 +85,22 @@ def test_a_busy_run_folder_is_refused(tmp_path: Path) -> None:
             _run_job(job)
     assert not (tmp_path / "toy").exists()  # nothing written by the refused job
     assert _run_job(job)["status"] == "done"
+
+
+def test_eval_of_a_chosen_iteration_is_what_the_shorter_run_ends_with(tmp_path: Path) -> None:
+    long_rd = tmp_path / "long" / "toy" / "bottle" / "seed0"
+    assert run_cmd.main(_run_args(tmp_path / "long", "method.toy.iterations=4", "harness.keep_checkpoints=5")) == 0
+    short = read_json(_finished(tmp_path / "short", iterations=1) / "eval_test.json")
+    assert eval_cmd.main([str(long_rd), "--iteration", "1", "--out", str(tmp_path / "it1.json")]) == 0
+    it1 = read_json(tmp_path / "it1.json")
+    assert it1["iteration"] == 1 and it1["per_trial"] == short["per_trial"]
+    final = read_json(long_rd / "eval_test.json")
+    assert it1["per_trial"] != final["per_trial"]  # the two policies differ: the choice mattered
+    assert eval_cmd.main([str(long_rd), "--iteration", "4", "--out", str(tmp_path / "it4.json")]) == 0
+    assert read_json(tmp_path / "it4.json")["per_trial"] == final["per_trial"]
+    # a checkpoint the run no longer keeps: refused with the ones it has and the setting to change
+    (long_rd / "checkpoints" / "ckpt_00000002.pt").unlink()
+    with pytest.raises(IladBenchError, match=r"no checkpoint of iteration 2 \(it has 1, 3, 4\).*keep_checkpoints"):
+        eval_cmd.main([str(long_rd), "--iteration", "2"])
+    with pytest.raises(IladBenchError, match="--iteration must be"):
+        eval_cmd.main([str(long_rd), "--iteration", "-1"])

@@ -1,4 +1,4 @@
-"""`ilad-bench eval`: re-evaluate a run's newest checkpoint, optionally with a video."""
+"""`ilad-bench eval`: re-evaluate a run's final (or a chosen) checkpoint, optionally with a video."""
 
 from __future__ import annotations
 
@@ -17,7 +17,8 @@ from ilad_bench.errors import IladBenchError
 
 @dataclasses.dataclass
 class EvalConfig:
-    """Evaluate the newest checkpoint of RUN_DIR with the harness's protocol (deterministic
+    """Evaluate the checkpoint RUN_DIR finished with (its newest while it trains, or --iteration's)
+    with the harness's protocol (deterministic
     actions, the same fixed evaluation seeds as `ilad-bench run`) and print the result as JSON.
     With --video, also record the first trials as an MP4 (the paper's Fig. 4; needs Vulkan)."""
 
@@ -33,6 +34,13 @@ class EvalConfig:
     """Trials recorded in the video."""
     out: Path | None = None
     """Also write the result JSON here (atomically)."""
+    iteration: int | None = None
+    """Evaluate the checkpoint of this iteration instead of the one the run finished with (or its
+    newest, while it trains): test success along training. A run keeps its newest
+    harness.keep_checkpoints (2 by default; not hashed: `--set harness.keep_checkpoints=13` keeps
+    every checkpoint of 300 iterations saved every 25). Training up to an iteration does not depend
+    on the total (the built-in methods), so iteration N of a longer run is what a run of N
+    iterations would end with."""
     goal_gain: bool = False
     """Also measure goal following (the relocate task): at every step, the policy's palm action
     with the goal shifted by +-goal-shift along x, y and z; reports the palm action's change per
@@ -106,7 +114,11 @@ def main(argv: list[str]) -> int:
     seed_job(job.seed, int(h["torch_threads"]))  # the run's threads: another count gives other trials
     store = FileCheckpointStore(cfg.run_dir)
     done_file = Path(cfg.run_dir) / "train_done.json"
-    if done_file.exists():  # a finished run: the checkpoint it finished with, verified by hash
+    if cfg.iteration is not None:  # a chosen checkpoint
+        if cfg.iteration < 0:
+            raise IladBenchError(f"--iteration must be a checkpoint's iteration (0 or more), got {cfg.iteration}")
+        it, state = cfg.iteration, store.load(cfg.iteration)
+    elif done_file.exists():  # a finished run: the checkpoint it finished with, verified by hash
         try:
             done = read_json(done_file)
         except ValueError as e:
