@@ -54,6 +54,7 @@ HARNESS_RULES: dict[tuple[str, str], dict[str, Any] | tuple[str, ...]] = {
     ("harness", "eval_trials"): {"integer": True, "ge": 1},
     ("harness", "eval_train_trials"): {"integer": True, "ge": 1},
     ("harness", "eval_every"): {"integer": True, "ge": 0},
+    ("harness", "test_every"): {"integer": True, "ge": 0},
     ("harness", "eval_seed"): {"integer": True, "ge": 0},
     ("harness", "keep_checkpoints"): {"integer": True, "ge": 1},
     ("harness", "torch_threads"): {"integer": True, "ge": 1},
@@ -61,7 +62,7 @@ HARNESS_RULES: dict[tuple[str, str], dict[str, Any] | tuple[str, ...]] = {
     ("harness", "cores_per_job"): {"integer": True, "ge": 0},
 }
 OPTIONAL_KEYS = {("task", "rollout"), ("demos", "execute"), ("demos", "grasp_trials"), ("demos", "close_steps"),
-                 ("harness", "cores_per_job")}
+                 ("harness", "cores_per_job"), ("harness", "test_every")}
 
 
 def available_profiles() -> list[str]:
@@ -212,7 +213,7 @@ def for_method(prof: dict[str, Any], method: str, fields: Collection[str] = ()) 
 #: (`harness.job`) and of result labels (`profile_label`). Not `harness.torch_threads`: another
 #: thread count changes results (`harness.common.HASHED_AWAY_FROM`).
 NOT_HASHED: dict[str, tuple[str, ...]] = {
-    "harness": ("progress_every_s", "keep_checkpoints", "cores_per_job"),
+    "harness": ("progress_every_s", "keep_checkpoints", "cores_per_job", "test_every"),
     "demos": ("workers",),
     "task": ("rollout",),
 }

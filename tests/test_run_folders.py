@@ -104,3 +104,28 @@ def test_eval_of_a_chosen_iteration_is_what_the_shorter_run_ends_with(tmp_path: 
         eval_cmd.main([str(long_rd), "--iteration", "2"])
     with pytest.raises(IladBenchError, match="--iteration must be"):
         eval_cmd.main([str(long_rd), "--iteration", "-1"])
+
+
+def test_test_curve_leaves_training_and_the_result_alone(tmp_path: Path) -> None:
+    from ilad_bench.commands import plot as plot_cmd
+
+    plain = _finished(tmp_path / "plain")
+    assert run_cmd.main(_run_args(tmp_path / "curve", "method.toy.iterations=4", "harness.test_every=1",
+                                  "harness.keep_checkpoints=5")) == 0
+    curve = tmp_path / "curve" / "toy" / "bottle" / "seed0"
+    # not hashed: the same settings hash, the same trials at the end, the same training figures
+    assert read_json(curve / "config.json")["config_hash"] == read_json(plain / "config.json")["config_hash"]
+    assert read_json(curve / "eval_test.json")["per_trial"] == read_json(plain / "eval_test.json")["per_trial"]
+    a, b = read_metrics(plain / "metrics.csv"), read_metrics(curve / "metrics.csv")
+    kept = lambda row: {k: v for k, v in row.items() if k.startswith(("train/", "eval_train/"))}  # noqa: E731
+    assert [kept(a[i]) for i in range(4)] == [kept(b[i]) for i in range(4)]
+    assert not any(k.startswith("eval_test/") for row in a.values() for k in row)
+    # point k is the policy after iteration k: checkpoint k + 1, as `eval --iteration` sees it
+    for k in range(4):
+        assert eval_cmd.main([str(curve), "--iteration", str(k + 1), "--out", str(tmp_path / "e.json")]) == 0
+        assert b[k]["eval_test/success_at_end"] == read_json(tmp_path / "e.json")["success_at_end"]
+        assert b[k]["eval_test/return"] == pytest.approx(read_json(tmp_path / "e.json")["return"], rel=1e-9)
+    assert plot_cmd.main(["--runs", str(tmp_path / "curve"), "--metric", "test-success", "--out", str(tmp_path / "t.png")]) == 0
+    assert (tmp_path / "t.png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(IladBenchError, match="test_every"):
+        run_cmd.main(_run_args(tmp_path / "bad", "harness.test_every=-1"))

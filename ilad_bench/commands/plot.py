@@ -26,8 +26,10 @@ class PlotConfig:
     """Image file to write (.png, .pdf or .svg)."""
     runs: Path | None = None
     """Folder searched for run folders, symlinked folders followed (default: $ILAD_BENCH_RUNS, i.e. runs/)."""
-    metric: Literal["return", "success", "demo-weight", "demo-advantage-negative"] = "return"
-    """What the curves show: normalized return (the paper's Fig. 5), success_at_end, or a
+    metric: Literal["return", "success", "test-success", "demo-weight", "demo-advantage-negative"] = "return"
+    """What the curves show: normalized return (the paper's Fig. 5), success_at_end on training
+    objects, success_at_end on the unseen test objects (test-success: runs made with --set
+    harness.test_every=N; the final test's trials, the oracle's ceiling beside it), or a
     diagnostic of the demo terms: the mean weight of the demo pairs (DAPG+PC, ILAD) or the share
     of demo pairs whose learned advantage A_phi is negative (ILAD; 0.5 means A_phi ranks the
     demos no better than chance)."""

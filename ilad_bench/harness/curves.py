@@ -37,6 +37,8 @@ class CurveMetric:
 CURVE_METRICS: dict[str, CurveMetric] = {
     "return": CurveMetric(("eval_train/return", "train/return"), True, False, "normalized return (train objects)"),
     "success": CurveMetric(("eval_train/success_at_end", "train/success_rate"), False, True, "success_at_end (train objects)"),
+    # The unseen objects along training: runs made with harness.test_every > 0 (others skipped).
+    "test-success": CurveMetric(("eval_test/success_at_end",), False, True, "success_at_end (unseen objects)"),
     # Diagnostics of the demo terms of Eq. 1 (methods with demos; other runs are skipped).
     "demo-weight": CurveMetric(("train/demo_weight_mean",), False, False, "mean weight of the demo pairs"),
     "demo-advantage-negative": CurveMetric(("train/demo_advantage_negative",), False, False,

@@ -631,6 +631,10 @@ def seed_job(seed: int, torch_threads: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
+#: The evaluation figures a learning-curve point logs (eval_train/*, eval_test/*).
+CURVE_KEYS = ("success_at_end", "success_once", "return", "lifted_at_end", "goal_dist_at_end")
+
+
 def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> dict[str, Any]:
     """Check the folder, prepare (tasks, demos, provenance, resume state), train with the
     learning-curve evaluations, evaluate on the unseen objects, write the result."""
@@ -685,15 +689,24 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         # in a reused env differed from the 2nd in a fresh one, interface v2)
         with _rng_preserved():
             res = evaluate_split(agent, train_task, "train", int(h["eval_train_trials"]), num_envs, eval_seed)
-        logger.scalars(it, {f"eval_train/{k}": res[k] for k in ("success_at_end", "success_once", "return", "lifted_at_end", "goal_dist_at_end")
-                            if res.get(k) is not None})
+        logger.scalars(it, {f"eval_train/{k}": res[k] for k in CURVE_KEYS if res.get(k) is not None})
         progress.success = res["success_at_end"]
         state["evaluated"].add(it)
+
+    def eval_test_curve(it: int, agent: Agent) -> None:
+        # the generalization curve (harness.test_every): the final test's trials on the unseen
+        # objects, as eval_train leaves training alone (RNGs put back, a fresh env)
+        with _rng_preserved():
+            res = evaluate_split(agent, test_task, "test", int(h["eval_trials"]), num_envs, eval_seed)
+        logger.scalars(it, {f"eval_test/{k}": res[k] for k in CURVE_KEYS if res.get(k) is not None})
 
     def report(it: int, metrics: dict[str, float], agent: Agent) -> None:
         logger.scalars(it, {f"train/{k}": v for k, v in metrics.items()})
         logger.scalars(it, {"time/elapsed_s": store.elapsed_s()})
         state["last_it"], state["last_agent"] = it, agent
+        test_every = int(h.get("test_every", 0) or 0)
+        if test_every > 0 and it % test_every == 0:
+            eval_test_curve(it, agent)
         every = int(h["eval_every"])
         if every > 0 and it % every == 0:
             eval_train(it, agent)
