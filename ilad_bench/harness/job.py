@@ -682,23 +682,20 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
     eval_seed = int(h["eval_seed"])
     state = {"last_it": None, "last_agent": None, "evaluated": set()}
 
-    def eval_train(it: int, agent: Agent) -> None:
-        # the learning-curve evaluation must not change training: global RNGs are put back. A
+    def curve_point(it: int, agent: Agent, split: str, task: Any, trials: int) -> dict[str, Any]:
+        # a learning-curve evaluation must not change training: global RNGs are put back. A
         # fresh env each time: a PhysX scene is not history-independent across seeded resets, and
         # a resumed run must evaluate exactly as an uninterrupted one (measured: the 4th evaluation
         # in a reused env differed from the 2nd in a fresh one, interface v2)
         with _rng_preserved():
-            res = evaluate_split(agent, train_task, "train", int(h["eval_train_trials"]), num_envs, eval_seed)
-        logger.scalars(it, {f"eval_train/{k}": res[k] for k in CURVE_KEYS if res.get(k) is not None})
+            res = evaluate_split(agent, task, split, trials, num_envs, eval_seed)
+        logger.scalars(it, {f"eval_{split}/{k}": res[k] for k in CURVE_KEYS if res.get(k) is not None})
+        return res
+
+    def eval_train(it: int, agent: Agent) -> None:
+        res = curve_point(it, agent, "train", train_task, int(h["eval_train_trials"]))
         progress.success = res["success_at_end"]
         state["evaluated"].add(it)
-
-    def eval_test_curve(it: int, agent: Agent) -> None:
-        # the generalization curve (harness.test_every): the final test's trials on the unseen
-        # objects, as eval_train leaves training alone (RNGs put back, a fresh env)
-        with _rng_preserved():
-            res = evaluate_split(agent, test_task, "test", int(h["eval_trials"]), num_envs, eval_seed)
-        logger.scalars(it, {f"eval_test/{k}": res[k] for k in CURVE_KEYS if res.get(k) is not None})
 
     def report(it: int, metrics: dict[str, float], agent: Agent) -> None:
         logger.scalars(it, {f"train/{k}": v for k, v in metrics.items()})
@@ -706,7 +703,8 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         state["last_it"], state["last_agent"] = it, agent
         test_every = int(h.get("test_every", 0) or 0)
         if test_every > 0 and it % test_every == 0:
-            eval_test_curve(it, agent)
+            # the generalization curve: the final test's trials on the unseen objects
+            curve_point(it, agent, "test", test_task, int(h["eval_trials"]))
         every = int(h["eval_every"])
         if every > 0 and it % every == 0:
             eval_train(it, agent)
