@@ -192,19 +192,28 @@ class FileCheckpointStore:
             self.path(old).unlink(missing_ok=True)
         return path
 
-    def load_latest(self) -> tuple[int, dict[str, Any], dict[str, Any]] | None:
-        """(iteration, method state, harness part) of the newest loadable checkpoint, or None."""
+    @staticmethod
+    def _read(path: Path) -> dict[str, Any]:
+        """The payload dict of checkpoint file `path`; ValueError naming why it cannot be read
+        (torch's error, or not a dict)."""
         import torch
 
+        try:
+            payload = torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as e:  # noqa: BLE001 - any unreadable file: the caller decides
+            raise ValueError(f"{type(e).__name__}: {e}") from e
+        if not isinstance(payload, dict):
+            raise ValueError("not a dict")
+        return payload
+
+    def load_latest(self) -> tuple[int, dict[str, Any], dict[str, Any]] | None:
+        """(iteration, method state, harness part) of the newest loadable checkpoint, or None."""
         for it in reversed(self.iterations()):
             path = self.path(it)
             try:
-                payload = torch.load(path, map_location="cpu", weights_only=False)
-            except Exception as e:  # noqa: BLE001 - any unreadable file is skipped
-                warnings.warn(f"skipping damaged checkpoint {path}: {type(e).__name__}: {e}", stacklevel=2)
-                continue
-            if not isinstance(payload, dict):
-                warnings.warn(f"skipping damaged checkpoint {path}: not a dict", stacklevel=2)
+                payload = self._read(path)
+            except ValueError as e:  # any unreadable file is skipped
+                warnings.warn(f"skipping damaged checkpoint {path}: {e}", stacklevel=2)
                 continue
             harness = payload.pop(HARNESS_KEY, {}) or {}
             return it, payload, harness
@@ -212,21 +221,17 @@ class FileCheckpointStore:
 
     def load(self, iteration: int) -> dict[str, Any]:
         """Method state of the checkpoint of `iteration`; a missing or unreadable one is an error
-        that lists the iterations this run still has."""
-        import torch
-
+        (a missing one lists the iterations this run still has)."""
         path = self.path(int(iteration))
-        have = self.iterations()
         if not path.is_file():
+            have = ", ".join(map(str, self.iterations())) or "none"
             raise IladBenchError(
-                f"{self.dir} has no checkpoint of iteration {iteration} (it has {', '.join(map(str, have)) or 'none'}); "
+                f"{self.dir} has no checkpoint of iteration {iteration} (it has {have}); "
                 "a run keeps its newest harness.keep_checkpoints: train with --set harness.keep_checkpoints=N to keep more")
         try:
-            payload = torch.load(path, map_location="cpu", weights_only=False)
-        except Exception as e:  # noqa: BLE001 - reported with the file's name
-            raise IladBenchError(f"{path} is unreadable ({type(e).__name__}: {e}); it cannot be evaluated") from e
-        if not isinstance(payload, dict):
-            raise IladBenchError(f"{path} is damaged (not a checkpoint dict); it cannot be evaluated")
+            payload = self._read(path)
+        except ValueError as e:
+            raise IladBenchError(f"{path} is unreadable or damaged ({e}); it cannot be evaluated") from e
         payload.pop(HARNESS_KEY, None)
         return payload
 

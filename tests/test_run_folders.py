@@ -104,6 +104,10 @@ def test_eval_of_a_chosen_iteration_is_what_the_shorter_run_ends_with(tmp_path: 
         eval_cmd.main([str(long_rd), "--iteration", "2"])
     with pytest.raises(IladBenchError, match="--iteration must be"):
         eval_cmd.main([str(long_rd), "--iteration", "-1"])
+    ckpt = long_rd / "checkpoints" / "ckpt_00000003.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[:100])  # a cut file: named, never replaced by another checkpoint
+    with pytest.raises(IladBenchError, match="ckpt_00000003.pt is unreadable or damaged"):
+        eval_cmd.main([str(long_rd), "--iteration", "3"])
 
 
 def test_test_curve_leaves_training_and_the_result_alone(tmp_path: Path) -> None:

@@ -18,8 +18,8 @@ from ilad_bench.errors import IladBenchError
 @dataclasses.dataclass
 class EvalConfig:
     """Evaluate the checkpoint RUN_DIR finished with (its newest while it trains, or --iteration's)
-    with the harness's protocol (deterministic
-    actions, the same fixed evaluation seeds as `ilad-bench run`) and print the result as JSON.
+    with the harness's protocol (deterministic actions, the same fixed evaluation seeds as
+    `ilad-bench run`) and print the result as JSON.
     With --video, also record the first trials as an MP4 (the paper's Fig. 4; needs Vulkan)."""
 
     run_dir: tyro.conf.Positional[Path]
