@@ -146,19 +146,25 @@ class FileCheckpointStore:
     """Atomic checkpoints in `run_dir/checkpoints`, newest `keep` kept."""
 
     def __init__(self, run_dir: Path, *, keep: int = 2, rng: np.random.Generator | None = None,
-                 logger: MetricsLogger | None = None, elapsed_s: float = 0.0):
+                 logger: MetricsLogger | None = None, elapsed_s: float = 0.0, curve_s: float = 0.0):
         """`rng` is the job's `ctx.rng` (saved and restored with the checkpoints); `logger` is
-        flushed before each save; `elapsed_s` is the training time of earlier attempts."""
+        flushed before each save; `elapsed_s` is the training time of earlier attempts and
+        `curve_s` the part of it spent in learning-curve evaluations."""
         self.dir = Path(run_dir) / "checkpoints"
         self.keep = max(1, int(keep))
         self.rng = rng
         self.logger = logger
         self.elapsed_before = elapsed_s
+        self.curve_s = float(curve_s)  # grows with add_curve_time; saved with each checkpoint
         self._t0 = time.monotonic()
 
     def elapsed_s(self) -> float:
         """Training wall time so far, over all attempts."""
         return self.elapsed_before + time.monotonic() - self._t0
+
+    def add_curve_time(self, seconds: float) -> None:
+        """Count `seconds` of a learning-curve evaluation (part of `elapsed_s`, reported apart)."""
+        self.curve_s += float(seconds)
 
     def iterations(self) -> list[int]:
         """Iterations that have a checkpoint file, oldest first."""
@@ -182,6 +188,7 @@ class FileCheckpointStore:
             "iteration": int(iteration),
             "metrics": None if self.logger is None else self.logger.rows(),
             "elapsed_s": self.elapsed_s(),
+            "curve_s": self.curve_s,
             "torch_rng": torch.get_rng_state(),
             "numpy_rng": np.random.get_state(),
             "ctx_rng": None if self.rng is None else self.rng.bit_generator.state,

@@ -62,6 +62,11 @@ def test_cut_metrics_file_is_rewritten_from_the_checkpoint_on_resume(tmp_path: P
     assert {k: after[k] for k in (0, 1, 2)} == {k: whole[k] for k in (0, 1, 2)}  # exact, from the checkpoint
     untimed = lambda row: {k: v for k, v in row.items() if not k.startswith("time/")}  # noqa: E731
     assert untimed(after[3]) == untimed(whole[3])  # the redone iteration (only its wall time differs)
+    # the curve-evaluation time of the attempt before the kill is carried over, not restarted: row 2
+    # (iterations 0-2's evaluations) came from the checkpoint, row 3 adds the redone one
+    assert after[3]["time/curve_eval_s"] >= after[2]["time/curve_eval_s"] > 0
+    res = read_json(rd / "eval_test.json")
+    assert res["curve_wall_s"] == read_json(rd / "train_done.json")["curve_wall_s"] >= after[3]["time/curve_eval_s"]
 
 
 def test_eval_refuses_a_damaged_final_checkpoint(tmp_path: Path) -> None:
@@ -124,6 +129,9 @@ def test_test_curve_leaves_training_and_the_result_alone(tmp_path: Path) -> None
     kept = lambda row: {k: v for k, v in row.items() if k.startswith(("train/", "eval_train/"))}  # noqa: E731
     assert [kept(a[i]) for i in range(4)] == [kept(b[i]) for i in range(4)]
     assert not any(k.startswith("eval_test/") for row in a.values() for k in row)
+    # the curves' time is reported as the part of train_wall_s it is: more with a test curve
+    ra, rb = read_json(plain / "eval_test.json"), read_json(curve / "eval_test.json")
+    assert 0 < ra["curve_wall_s"] < rb["curve_wall_s"] < rb["train_wall_s"]
     # point k is the policy after iteration k: checkpoint k + 1, as `eval --iteration` sees it
     for k in range(4):
         assert eval_cmd.main([str(curve), "--iteration", str(k + 1), "--out", str(tmp_path / "e.json")]) == 0

@@ -667,12 +667,14 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
     atomic_write_json(run_dir / "provenance.json", provenance.collect(job.method, spec, assets=tasks["asset_hashes"], demos=demos_id))
     resume_it = None if found is None else found[0]
     elapsed_before = 0.0 if found is None else float(found[2].get("elapsed_s", 0.0))
+    curve_before = 0.0 if found is None else float(found[2].get("curve_s", 0.0))  # 0 in checkpoints before it
     # checkpoint c = c iterations done: rows of iterations >= c came from a killed attempt and
     # are redone (api.CheckpointStore)
     rows = None if found is None else found[2].get("metrics")  # the rows the checkpoint was saved with
     logger = MetricsLogger(run_dir, prefix=f"[{job.name}] ", resume_after=-1 if resume_it is None else resume_it - 1, rows=rows)
     del found
-    store = FileCheckpointStore(run_dir, keep=int(h["keep_checkpoints"]), rng=rng, logger=logger, elapsed_s=elapsed_before)
+    store = FileCheckpointStore(run_dir, keep=int(h["keep_checkpoints"]), rng=rng, logger=logger, elapsed_s=elapsed_before,
+                                curve_s=curve_before)
     progress = _Progress(job, logger, getattr(cfg, "iterations", None), float(h["progress_every_s"]))
     if resume_it is not None:
         logger.info(f"resuming from checkpoint of iteration {resume_it}")
@@ -687,8 +689,10 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         # fresh env each time: a PhysX scene is not history-independent across seeded resets, and
         # a resumed run must evaluate exactly as an uninterrupted one (measured: the 4th evaluation
         # in a reused env differed from the 2nd in a fresh one, interface v2)
+        t0 = time.monotonic()
         with _rng_preserved():
             res = evaluate_split(agent, task, split, trials, num_envs, eval_seed)
+        store.add_curve_time(time.monotonic() - t0)
         logger.scalars(it, {f"eval_{split}/{k}": res[k] for k in CURVE_KEYS if res.get(k) is not None})
         return res
 
@@ -699,7 +703,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
 
     def report(it: int, metrics: dict[str, float], agent: Agent) -> None:
         logger.scalars(it, {f"train/{k}": v for k, v in metrics.items()})
-        logger.scalars(it, {"time/elapsed_s": store.elapsed_s()})
+        logger.scalars(it, {"time/elapsed_s": store.elapsed_s(), "time/curve_eval_s": store.curve_s})
         state["last_it"], state["last_agent"] = it, agent
         test_every = int(h.get("test_every", 0) or 0)
         if test_every > 0 and it % test_every == 0:
@@ -725,9 +729,11 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
             if not latest_its:
                 raise IladBenchError(f"method {spec.name!r} finished training without saving a checkpoint (ctx.checkpoints.save)")
             atomic_write_json(done_file, {"iteration": latest_its[-1], "train_wall_s": store.elapsed_s(),
+                                          "curve_wall_s": store.curve_s,
                                           **store.fingerprint(latest_its[-1])})
         done = read_json(done_file)
         train_wall = float(done.get("train_wall_s", 0.0))
+        curve_wall = done.get("curve_wall_s")  # absent in runs trained before it was recorded
         it, ckpt_state = store.load_finished(done)
         # -- the final evaluation on the unseen objects; the result is written last ------------
         agent = spec.load_agent(cfg, ckpt_state, ctx)
@@ -742,6 +748,8 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
             "iteration": it,
             "test_objects": test_ids,
             "train_wall_s": train_wall,
+            # the part of train_wall_s spent in learning-curve evaluations (eval_every, test_every)
+            "curve_wall_s": None if curve_wall is None else float(curve_wall),
             "eval_wall_s": time.monotonic() - t0,
             "config_hash": config_hash,
             **res,
@@ -749,7 +757,8 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         atomic_write_json(run_dir / RESULT_FILE, result)
         lifted = "" if res.get("lifted_at_end") is None else f", lifted_at_end {res['lifted_at_end']:.2f}"
         logger.info(f"done: test success_at_end {res['success_at_end']:.2f}, success_once {res['success_once']:.2f}{lifted} "
-                    f"({res['trials']} trials, train {fmt_s(train_wall)})")
+                    f"({res['trials']} trials, train {fmt_s(train_wall)}"
+                    + ("" if not curve_wall else f", {fmt_s(float(curve_wall))} of it curve evaluations") + ")")
     finally:
         logger.close()
     return {**summary, "status": "done", "success_at_end": result["success_at_end"], "train_wall_s": train_wall}
