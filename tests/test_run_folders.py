@@ -129,9 +129,11 @@ def test_test_curve_leaves_training_and_the_result_alone(tmp_path: Path) -> None
     kept = lambda row: {k: v for k, v in row.items() if k.startswith(("train/", "eval_train/"))}  # noqa: E731
     assert [kept(a[i]) for i in range(4)] == [kept(b[i]) for i in range(4)]
     assert not any(k.startswith("eval_test/") for row in a.values() for k in row)
-    # the curves' time is reported as the part of train_wall_s it is: more with a test curve
-    ra, rb = read_json(plain / "eval_test.json"), read_json(curve / "eval_test.json")
-    assert 0 < ra["curve_wall_s"] < rb["curve_wall_s"] < rb["train_wall_s"]
+    # the curves' time is reported as the part of train_wall_s it is, and only theirs: none without curves
+    rb = read_json(curve / "eval_test.json")
+    assert 0 < rb["curve_wall_s"] < rb["train_wall_s"]
+    assert run_cmd.main(_run_args(tmp_path / "none", "method.toy.iterations=4", "harness.eval_every=0")) == 0
+    assert read_json(tmp_path / "none" / "toy" / "bottle" / "seed0" / "eval_test.json")["curve_wall_s"] == 0.0
     # point k is the policy after iteration k: checkpoint k + 1, as `eval --iteration` sees it
     for k in range(4):
         assert eval_cmd.main([str(curve), "--iteration", str(k + 1), "--out", str(tmp_path / "e.json")]) == 0
