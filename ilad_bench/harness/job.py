@@ -733,7 +733,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
                                           **store.fingerprint(latest_its[-1])})
         done = read_json(done_file)
         train_wall = float(done.get("train_wall_s", 0.0))
-        curve_wall = done.get("curve_wall_s")  # absent in runs trained before it was recorded
+        curve_wall = None if done.get("curve_wall_s") is None else float(done["curve_wall_s"])  # absent before session 31
         it, ckpt_state = store.load_finished(done)
         # -- the final evaluation on the unseen objects; the result is written last ------------
         agent = spec.load_agent(cfg, ckpt_state, ctx)
@@ -749,7 +749,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
             "test_objects": test_ids,
             "train_wall_s": train_wall,
             # the part of train_wall_s spent in learning-curve evaluations (eval_every, test_every)
-            "curve_wall_s": None if curve_wall is None else float(curve_wall),
+            "curve_wall_s": curve_wall,
             "eval_wall_s": time.monotonic() - t0,
             "config_hash": config_hash,
             **res,
@@ -758,7 +758,7 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
         lifted = "" if res.get("lifted_at_end") is None else f", lifted_at_end {res['lifted_at_end']:.2f}"
         logger.info(f"done: test success_at_end {res['success_at_end']:.2f}, success_once {res['success_once']:.2f}{lifted} "
                     f"({res['trials']} trials, train {fmt_s(train_wall)}"
-                    + ("" if not curve_wall else f", {fmt_s(float(curve_wall))} of it curve evaluations") + ")")
+                    + ("" if not curve_wall else f", {fmt_s(curve_wall)} of it curve evaluations") + ")")
     finally:
         logger.close()
     return {**summary, "status": "done", "success_at_end": result["success_at_end"], "train_wall_s": train_wall}
