@@ -132,6 +132,9 @@ def test_test_curve_leaves_training_and_the_result_alone(tmp_path: Path) -> None
     # the curves' time is reported as the part of train_wall_s it is, and only theirs: none without curves
     rb = read_json(curve / "eval_test.json")
     assert 0 < rb["curve_wall_s"] < rb["train_wall_s"]
+    # a row's times include its own iteration's evaluations: row 0 already counts one test curve
+    times = [b[i]["time/curve_eval_s"] for i in range(4)]
+    assert 0 < times[0] < times[1] < times[2] < times[3] <= rb["curve_wall_s"]
     assert run_cmd.main(_run_args(tmp_path / "none", "method.toy.iterations=4", "harness.eval_every=0")) == 0
     assert read_json(tmp_path / "none" / "toy" / "bottle" / "seed0" / "eval_test.json")["curve_wall_s"] == 0.0
     # point k is the policy after iteration k: checkpoint k + 1, as `eval --iteration` sees it

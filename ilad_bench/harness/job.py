@@ -703,18 +703,18 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
 
     def report(it: int, metrics: dict[str, float], agent: Agent) -> None:
         logger.scalars(it, {f"train/{k}": v for k, v in metrics.items()})
-        logger.scalars(it, {"time/elapsed_s": store.elapsed_s(), "time/curve_eval_s": store.curve_s})
         state["last_it"], state["last_agent"] = it, agent
         test_every = int(h.get("test_every", 0) or 0)
         if test_every > 0 and it % test_every == 0:
             # the generalization curve: the final test's trials on the unseen objects
             curve_point(it, agent, "test", test_task, int(h["eval_trials"]))
         every = int(h["eval_every"])
-        if every > 0 and it % every == 0:
+        evaluated = every > 0 and it % every == 0
+        if evaluated:
             eval_train(it, agent)
-            progress.update(it, force=True)
-        else:
-            progress.update(it)
+        # after this iteration's own evaluations, so the row's times include them
+        logger.scalars(it, {"time/elapsed_s": store.elapsed_s(), "time/curve_eval_s": store.curve_s})
+        progress.update(it, force=evaluated)
 
     ctx = job_context(prof, train_task, job.seed, run_dir, rng=rng, logger=logger, checkpoints=store,
                       demos_file=demos_file, report=report)
