@@ -161,6 +161,22 @@ def test_with_paper_lists_rows_we_lack(runs: Path) -> None:
     assert t.rows.index("RL") < t.rows.index("DAPG+PC") < t.rows.index("ILAD (T=20, large)")
 
 
+def test_rows_follow_table_1_by_method_with_the_oracle_last(tmp_path: Path) -> None:
+    # the suite's own labels name settings ("RL+PC (T=50)", "DAPG+PC (20 demos)"), not the paper's
+    # row names: the order comes from each run's method and the paper row its settings match
+    for i, method in enumerate(("scripted", "ilad", "dapg_pc", "rl_pc", "rl")):
+        _write_job(tmp_path, method, [], "bottle", 0, 0.1 * i)
+    _write_job(tmp_path, "ilad", ["method.ilad.joint_learning_interval=20"], "bottle", 0, 0.5, name_overrides=False)
+    found, _ = results.collect(tmp_path)
+    t = tables.build(found, reps=50)
+    by_method = {r.label: r.method for r in found}
+    assert [by_method[row] for row in t.rows] == ["rl", "rl_pc", "dapg_pc", "ilad", "ilad", "scripted"]
+    assert t.rows.index("ILAD (T=50)") < t.rows.index("ILAD (T=20)")  # the paper's row before the other T
+    # with the paper's rows we lack (--with-paper): each beside the rows of its method
+    tp = tables.build(found, reps=50, paper_rows=True)
+    assert tp.rows.index("DAPG+PC (large)") < tp.rows.index("ILAD (T=50)") < tp.rows.index("ILAD (T=50, large)") < tp.rows.index(t.rows[-1])
+
+
 def test_leaderboard_add_validate_and_readme(runs: Path, tmp_path: Path) -> None:
     board = tmp_path / "board"
     board.mkdir()

@@ -31,6 +31,8 @@ PAPER_MAIN: dict[str, dict[str, tuple[float, float]]] = {
     "ILAD (T=20, large)": _P((0.83, 0.03), (0.95, 0.03), (0.99, 0.01), (0.97, 0.01), (0.91, 0.02), (0.93, 0.02)),
     "ILAD (T=50, large)": _P((0.99, 0.01), (0.94, 0.02), (0.96, 0.03), (0.93, 0.02), (0.99, 0.02), (0.96, 0.02)),
 }
+#: Tab. 1's methods, top to bottom (table rows: plugins after them, the scripted oracle last).
+TABLE_METHODS = ("rl", "rl_pc", "dapg_pc", "ilad")
 #: Tab. 1's rows by the settings that make them (`paper_key`): method, joint-learning interval T
 #: (None: the method has none), demo count (None: the method uses no demos).
 PAPER_MAIN_KEYS: dict[tuple[str, int | None, int | None], str] = {
@@ -178,13 +180,28 @@ def select(results: Sequence[Result], table: str) -> tuple[list[Result], list[st
 
 
 def _row_order(labels: set[str], table: str, results: Sequence[Result]) -> list[str]:
-    canon = list(PAPER_MAIN)
+    """Rows in Table 1's order: by method (RL, RL+PC, DAPG+PC, ILAD, then plugins, the scripted
+    oracle last), within a method by the paper row the settings match, then by label. A label
+    may carry a " [profile]" suffix; a paper row no run has (`paper_rows`) goes with its method."""
     if table == "t-sweep":
         def tkey(label: str) -> tuple[int, int]:
             t = next((setting_of(x).t for x in results if x.label == label), None)
             return (1, 0) if t is None else (0, t)
         return sorted(labels, key=tkey)
-    return sorted(labels, key=lambda lb: (canon.index(lb) if lb in canon else len(canon), lb))
+    canon = list(PAPER_MAIN)
+    paper_method = {row: key[0] for key, row in PAPER_MAIN_KEYS.items()}
+    first: dict[str, Result] = {}
+    for r in results:
+        first.setdefault(r.label, r)
+
+    def key(label: str) -> tuple[int, int, str]:
+        base = label.split(" [")[0]
+        r = first.get(base)
+        method, row = (paper_method.get(base, ""), base) if r is None else (r.method, PAPER_MAIN_KEYS.get(paper_key(setting_of(r))))
+        rank = TABLE_METHODS.index(method) if method in TABLE_METHODS else len(TABLE_METHODS) + (method == "scripted")
+        return rank, canon.index(row) if row in canon else len(canon), label
+
+    return sorted(labels, key=key)
 
 
 def build(results: Sequence[Result], *, table: str = "main", metric: str = "success_at_end",
