@@ -197,7 +197,10 @@ def _row_order(labels: set[str], table: str, results: Sequence[Result]) -> list[
     def key(label: str) -> tuple[int, int, str]:
         base = label.split(" [")[0]
         r = first.get(base)
-        method, row = (paper_method.get(base, ""), base) if r is None else (r.method, PAPER_MAIN_KEYS.get(paper_key(setting_of(r))))
+        if r is None:  # a paper row no run has
+            method, row = paper_method.get(base, ""), base
+        else:
+            method, row = r.method, PAPER_MAIN_KEYS.get(paper_key(setting_of(r)))
         rank = TABLE_METHODS.index(method) if method in TABLE_METHODS else len(TABLE_METHODS) + (method == "scripted")
         return rank, canon.index(row) if row in canon else len(canon), label
 
