@@ -1,4 +1,4 @@
-"""ilad_bench.io and ilad_bench.errors."""
+"""ilad_bench.io, ilad_bench.errors and the git record of provenance."""
 
 from __future__ import annotations
 
@@ -59,3 +59,30 @@ def test_without_new_defaults_drops_only_keys_at_their_default() -> None:
     out = without_new_defaults(obj, {"b": "best", "cem": {"execute": "best"}, "demos": {"execute": "best"}, "missing": 0})
     assert out == {"a": 1, "cem": {"n": 3}, "demos": {"execute": "mean"}}  # a changed setting stays hashed
     assert obj["cem"] == {"execute": "best", "n": 3} and obj["b"] == "best"  # the input is left as it was
+
+
+def test_git_revision_names_the_uncommitted_paths(tmp_path) -> None:
+    import subprocess
+
+    from ilad_bench.harness import provenance
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], check=True, capture_output=True)  # noqa: E731
+    git("init", "-q")
+    (repo / "code.py").write_text("x = 1\n")
+    git("add", "code.py")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    clean = provenance.git_revision(repo)
+    assert len(clean["revision"]) == 40 and clean["dirty"] is False
+    assert clean["dirty_paths"] == [] and clean["dirty_count"] == 0
+    (repo / "code.py").write_text("x = 2\n")
+    (repo / "results").mkdir()
+    (repo / "results" / "new.json").write_text("{}")
+    dirty = provenance.git_revision(repo)
+    assert dirty["revision"] == clean["revision"] and dirty["dirty"] is True
+    assert sorted(dirty["dirty_paths"]) == ["code.py", "results/"] and dirty["dirty_count"] == 2
+    # not a checkout: everything unknown, never a guess
+    (tmp_path / "plain").mkdir()
+    assert provenance.git_revision(tmp_path / "plain") == {"revision": None, "dirty": None, "dirty_paths": None,
+                                                           "dirty_count": None}

@@ -27,16 +27,27 @@ def _version(dist: str) -> str | None:
         return None
 
 
+#: How many uncommitted paths provenance names (the count is always complete).
+DIRTY_PATHS_SHOWN = 50
+
+
 def git_revision(root: Path = REPO_ROOT) -> dict[str, Any]:
-    """{"revision": sha or None, "dirty": bool or None} of the suite's checkout."""
+    """{"revision": sha or None, "dirty": bool or None, "dirty_paths": the first
+    `DIRTY_PATHS_SHOWN` uncommitted or untracked paths (git status), "dirty_count": how many} of
+    the suite's checkout; the paths say whether a dirty run changed code or only, say, results."""
+    unknown = {"revision": None, "dirty": None, "dirty_paths": None, "dirty_count": None}
     try:
         rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
         st = subprocess.run(["git", "-C", str(root), "status", "--porcelain"], capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
-        return {"revision": None, "dirty": None}
+        return unknown
     if rev.returncode != 0:
-        return {"revision": None, "dirty": None}
-    return {"revision": rev.stdout.strip(), "dirty": bool(st.stdout.strip()) if st.returncode == 0 else None}
+        return unknown
+    if st.returncode != 0:
+        return {**unknown, "revision": rev.stdout.strip()}
+    paths = [line[3:] for line in st.stdout.splitlines() if line.strip()]  # "XY path" (porcelain v1)
+    return {"revision": rev.stdout.strip(), "dirty": bool(paths), "dirty_paths": paths[:DIRTY_PATHS_SHOWN],
+            "dirty_count": len(paths)}
 
 
 def plugin_distribution(ref: str, spec: MethodSpec) -> dict[str, Any]:
