@@ -12,6 +12,15 @@ from ilad_bench.demos.defaults import CLOSE_STEPS, PAPER_LAMBDA
 from ilad_bench.io import without_new_defaults
 from ilad_bench.profiles import NOT_HASHED, for_method
 
+#: Table names of the built-in methods, in paper Tab. 1's order, the scripted oracle (its
+#: ceiling) last; a plugin is shown by its name, after Tab. 1's methods and before the oracle.
+DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD", "scripted": "Scripted oracle (ceiling)"}
+#: The oracle method plugin (baselines/scripted.py), whose row closes every table.
+ORACLE = "scripted"
+#: Tab. 1's methods, top to bottom.
+TABLE_METHODS = tuple(m for m in DISPLAY_NAMES if m != ORACLE)
+
+
 #: The final result of a job, written last and atomically: its presence means done.
 RESULT_FILE = "eval_test.json"
 

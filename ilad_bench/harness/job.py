@@ -32,13 +32,11 @@ from ilad_bench.checkpoints import FileCheckpointStore, MetricsLogger, append_lo
 from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_DELTA, PAPER_NUM_DEMOS
 from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.harness import provenance
-from ilad_bench.harness.common import NEW_DEFAULTS, RESULT_FILE, USES_DEMOS, fmt_s, result_relevant, slug
+from ilad_bench.harness.common import DISPLAY_NAMES, NEW_DEFAULTS, RESULT_FILE, USES_DEMOS, fmt_s, result_relevant, slug
 from ilad_bench.harness.evaluate import evaluate_split
 from ilad_bench.io import atomic_write_json, atomic_write_text, file_lock, hash_json, read_json
 from ilad_bench.profiles import method_config
 
-#: Table names of the built-in methods (paper Tab. 1); a plugin is shown by its name.
-DISPLAY_NAMES = {"rl": "RL", "rl_pc": "RL+PC", "dapg_pc": "DAPG+PC", "ilad": "ILAD", "scripted": "Scripted oracle (ceiling)"}
 #: The paper's demo settings; runs with other demo settings carry them in their label.
 PAPER_DEMOS = {"num": PAPER_NUM_DEMOS, "planner": "cem", "grasp_pose": True, "delta": PAPER_DELTA}
 

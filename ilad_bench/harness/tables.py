@@ -14,6 +14,7 @@ import numpy as np
 from ilad_bench import stats
 from ilad_bench.assets.categories import CATEGORIES
 from ilad_bench.demos.defaults import LARGE_NUM_DEMOS, PAPER_DELTA, PAPER_NUM_DEMOS
+from ilad_bench.harness.common import ORACLE, TABLE_METHODS
 from ilad_bench.harness.results import METRICS, Result
 
 TABLES = ("main", "ablation", "demo-quality", "t-sweep")
@@ -31,8 +32,6 @@ PAPER_MAIN: dict[str, dict[str, tuple[float, float]]] = {
     "ILAD (T=20, large)": _P((0.83, 0.03), (0.95, 0.03), (0.99, 0.01), (0.97, 0.01), (0.91, 0.02), (0.93, 0.02)),
     "ILAD (T=50, large)": _P((0.99, 0.01), (0.94, 0.02), (0.96, 0.03), (0.93, 0.02), (0.99, 0.02), (0.96, 0.02)),
 }
-#: Tab. 1's methods, top to bottom (table rows: plugins after them, the scripted oracle last).
-TABLE_METHODS = ("rl", "rl_pc", "dapg_pc", "ilad")
 #: Tab. 1's rows by the settings that make them (`paper_key`): method, joint-learning interval T
 #: (None: the method has none), demo count (None: the method uses no demos).
 PAPER_MAIN_KEYS: dict[tuple[str, int | None, int | None], str] = {
@@ -201,7 +200,7 @@ def _row_order(labels: set[str], table: str, results: Sequence[Result]) -> list[
             method, row = paper_method.get(base, ""), base
         else:
             method, row = r.method, PAPER_MAIN_KEYS.get(paper_key(setting_of(r)))
-        rank = TABLE_METHODS.index(method) if method in TABLE_METHODS else len(TABLE_METHODS) + (method == "scripted")
+        rank = TABLE_METHODS.index(method) if method in TABLE_METHODS else len(TABLE_METHODS) + (method == ORACLE)
         return rank, canon.index(row) if row in canon else len(canon), label
 
     return sorted(labels, key=key)
