@@ -252,8 +252,6 @@ class FileCheckpointStore:
         """(iteration, method state) of the checkpoint a finished run's train_done.json pins,
         verified by its hash; a damaged or missing one is an error, never silently replaced by
         an older checkpoint (folders from before the pin: the newest loadable checkpoint)."""
-        import torch
-
         if "sha256" not in done:
             found = self.load_latest()
             if found is None:
@@ -265,7 +263,10 @@ class FileCheckpointStore:
         if sha256_file(path) != done["sha256"]:
             raise IladBenchError(f"{path}, the checkpoint this run finished with, is damaged (its SHA-256 differs from "
                                  "train_done.json's); delete the run folder to retrain it")
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+        try:
+            payload = self._read(path)
+        except ValueError as e:  # the hash matched, so torch (or the file's maker) is the cause
+            raise IladBenchError(f"{path}, the checkpoint this run finished with, cannot be read ({e})") from e
         payload.pop(HARNESS_KEY, None)
         return int(done["iteration"]), payload
 

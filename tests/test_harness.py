@@ -183,6 +183,22 @@ def test_checkpoint_store_skips_damaged_newest_and_restores_rng(tmp_path: Path) 
     assert FileCheckpointStore(tmp_path / "empty").latest() is None
 
 
+def test_load_finished_returns_the_pinned_checkpoint_and_names_each_fault(tmp_path: Path) -> None:
+    store = FileCheckpointStore(tmp_path, keep=3)
+    store.save(1, {"w": 1})
+    store.save(2, {"w": 2})
+    pin = {"iteration": 1, **store.fingerprint(1)}
+    assert store.load_finished(pin) == (1, {"w": 1})  # the pinned one, not the newest
+    store.path(1).write_bytes(b"not a checkpoint")
+    with pytest.raises(IladBenchError, match="is damaged"):
+        store.load_finished(pin)
+    with pytest.raises(IladBenchError, match="cannot be read"):  # hash matches, content does not load
+        store.load_finished({"iteration": 1, **store.fingerprint(1)})
+    store.path(1).unlink()
+    with pytest.raises(IladBenchError, match="is missing"):
+        store.load_finished(pin)
+
+
 def test_logger_drops_rows_past_the_checkpoint_on_resume(tmp_path: Path) -> None:
     log = MetricsLogger(tmp_path)
     for it in range(1, 6):
