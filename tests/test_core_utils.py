@@ -86,3 +86,28 @@ def test_git_revision_names_the_uncommitted_paths(tmp_path) -> None:
     (tmp_path / "plain").mkdir()
     assert provenance.git_revision(tmp_path / "plain") == {"revision": None, "dirty": None, "dirty_paths": None,
                                                            "dirty_count": None}
+
+
+def test_attempts_keep_each_resume_and_revisions_list_them_in_order() -> None:
+    from ilad_bench.harness import provenance
+
+    def prov(rev: str, dirty: bool = False) -> dict:
+        return {"git": {"revision": rev * 40, "dirty": dirty}, "versions": {"torch": "2"}, "machine": {"host": "h"}, "demos": None}
+
+    first = provenance.with_attempts(prov("a"), None, None)  # a fresh start
+    assert [a["from_iteration"] for a in first["attempts"]] == [0]
+    assert first["attempts"][0]["git"] == first["git"] and "demos" not in first["attempts"][0]
+    second = provenance.with_attempts(prov("b", dirty=True), first, 75)  # resumed at 75 by other code
+    assert [(a["from_iteration"], a["git"]["revision"][0]) for a in second["attempts"]] == [(0, "a"), (75, "b")]
+    assert second["git"]["revision"] == "b" * 40  # the top level: the attempt that evaluated it
+    assert provenance.revisions(second) == ["a" * 10, "b" * 10 + "+dirty"]
+    third = provenance.with_attempts(prov("a"), second, 150)
+    assert provenance.revisions(third) == ["a" * 10, "b" * 10 + "+dirty"]  # no repeats, first-seen order
+    # a folder from before attempts were recorded: its one record becomes an attempt of unknown start
+    old = provenance.with_attempts(prov("b"), prov("a"), 25)
+    assert [(a["from_iteration"], a["git"]["revision"][0]) for a in old["attempts"]] == [(None, "a"), (25, "b")]
+    # an unreadable earlier record is said, not invented; a restart from scratch forgets the folder's past
+    lost = provenance.with_attempts(prov("b"), None, 25)
+    assert lost["attempts"][0] == {"from_iteration": None, "unreadable": True}
+    assert len(provenance.with_attempts(prov("b"), second, None)["attempts"]) == 1
+    assert provenance.revisions(prov("c")) == ["c" * 10]  # an entry without attempts (before session 33)

@@ -248,6 +248,11 @@ def test_resume_after_kill_gives_the_uninterrupted_result(tmp_path: Path) -> Non
             assert ma[it].get(k) == mb[it].get(k), (it, k)
     # the killed attempt's training time is counted too
     assert b["train_wall_s"] >= 0.25 * 14
+    # provenance keeps both attempts, the resume's with its starting iteration
+    attempts = read_json(rd / "provenance.json")["attempts"]
+    assert [a["from_iteration"] for a in attempts] == [0, killed_at]
+    assert all(a["git"] == attempts[0]["git"] and a["versions"]["torch"] == torch.__version__ for a in attempts)
+    assert [a["from_iteration"] for a in read_json(straight / "toy/bottle/seed0/provenance.json")["attempts"]] == [0]
 
 
 def test_unknown_method_or_category_lists_what_exists(tmp_path: Path) -> None:

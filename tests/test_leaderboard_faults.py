@@ -427,3 +427,20 @@ def test_a_row_whose_profile_changed_since_is_named(tmp_path: Path, monkeypatch:
     monkeypatch.setattr(profiles, "load_profile", original)
     problems, warnings = leaderboard.stale_profile_rows([(tmp_path / "x.quick.json", {**data, "method": "no_such_method"})])
     assert problems == [] and len(warnings) == 1 and "not checked" in warnings[0]
+
+
+def test_an_entry_keeps_its_runs_attempts_and_the_readme_names_every_revision(tmp_path: Path) -> None:
+    board = tmp_path / "board"
+    board.mkdir()
+    shutil.copy(paths.leaderboard_dir() / "schema.json", board / "schema.json")
+    rd = _write_run(tmp_path / "runs", "rl", "RL", "bottle", 0, 0.1)
+    prov = read_json(rd / "provenance.json")
+    later = {"revision": "1" * 40, "dirty": True}
+    prov["attempts"] = [{"from_iteration": 0, "git": prov["git"]}, {"from_iteration": 75, "git": later}]
+    prov["git"] = later
+    atomic_write_json(rd / "provenance.json", prov)
+    leaderboard.add([tmp_path / "runs"], root=board)
+    entry = read_json(leaderboard.file_for("rl", "", "quick", board))["runs"][0]
+    assert [a["from_iteration"] for a in entry["provenance"]["attempts"]] == [0, 75]
+    assert "| " + "0" * 10 + ", " + "1" * 10 + "+dirty |" in (board / "README.md").read_text()
+

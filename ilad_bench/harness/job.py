@@ -662,8 +662,13 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
     found = store0.load_latest()
     if found is not None and demos_id is not None:
         _check_same_demos(run_dir, demos_id)
-    atomic_write_json(run_dir / "provenance.json", provenance.collect(job.method, spec, assets=tasks["asset_hashes"], demos=demos_id))
     resume_it = None if found is None else found[0]
+    try:
+        previous = read_json(run_dir / "provenance.json") if resume_it is not None else None
+    except (OSError, ValueError):
+        previous = None
+    current = provenance.collect(job.method, spec, assets=tasks["asset_hashes"], demos=demos_id)
+    atomic_write_json(run_dir / "provenance.json", provenance.with_attempts(current, previous, resume_it))
     elapsed_before = 0.0 if found is None else float(found[2].get("elapsed_s", 0.0))
     curve_before = 0.0 if found is None else float(found[2].get("curve_s", 0.0))  # 0 in checkpoints before it
     # checkpoint c = c iterations done: rows of iterations >= c came from a killed attempt and

@@ -13,6 +13,7 @@ from typing import Any
 
 from ilad_bench import paths
 from ilad_bench.errors import IladBenchError
+from ilad_bench.harness import provenance
 from ilad_bench.harness import results as results_mod
 from ilad_bench.harness import tables
 from ilad_bench.harness.common import result_relevant, settings_view, slug
@@ -139,7 +140,8 @@ def _entry(r: results_mod.Result) -> dict[str, Any]:
             "config_hash": res["config_hash"],
             "settings_hash": settings_hash(r.run_dir),
             "added": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "provenance": {k: prov.get(k) for k in ("git", "versions", "plugin", "machine", "assets", "demos")},
+            "provenance": {**{k: prov.get(k) for k in ("git", "versions", "plugin", "machine", "assets", "demos")},
+                           **({"attempts": prov["attempts"]} if "attempts" in prov else {})},  # runs since session 33
         }
     except KeyError as e:
         raise IladBenchError(f"{_show(r.run_dir / results_mod.RESULT_FILE)} lacks {e}") from e
@@ -515,7 +517,7 @@ def render_readme(files: list[tuple[Path, dict[str, Any]]]) -> str:
                 continue
             runs = d["runs"]
             hosts = sorted({f"{e['provenance']['machine'].get('host')} ({e['provenance']['machine'].get('cpus')} CPUs)" for e in runs})
-            revs = sorted({(e["provenance"]["git"].get("revision") or "?")[:10] + ("+dirty" if e["provenance"]["git"].get("dirty") else "") for e in runs})
+            revs = sorted({rev for e in runs for rev in provenance.revisions(e["provenance"])})
             trials = sorted({e["trials"] for e in runs})
             wall = sum(e["train_wall_s"] + e.get("eval_wall_s", 0.0) for e in runs)
             lines.append(f"| {d['label']} | {len(runs)} | {', '.join(map(str, trials))} | {wall / 3600:.2f} h | "

@@ -9,6 +9,7 @@ import platform
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -121,3 +122,42 @@ def collect(ref: str, spec: MethodSpec, *, assets: dict[str, Any], demos: dict[s
         "assets": assets,
         "demos": demos,
     }
+
+
+#: What an attempt record (`with_attempts`) keeps of the provenance the attempt ran with.
+ATTEMPT_KEYS = ("git", "versions", "machine")
+
+
+def with_attempts(current: dict[str, Any], previous: dict[str, Any] | None, from_iteration: int | None) -> dict[str, Any]:
+    """`current` (what `collect` gives for this attempt) plus `attempts`: one record per attempt
+    that trained this run folder, oldest first, this one last: the iteration it started from
+    (0: from scratch), when (UTC), and its git record, versions and machine. A resumed run
+    (`from_iteration` set) keeps the records of `previous` (the folder's provenance.json before
+    this attempt, None when unreadable); a folder from before attempts were recorded turns its one
+    record into an attempt whose starting iteration is unknown (None). The top-level record stays
+    this attempt's: the code that evaluated the result. A run whose attempts' revisions differ
+    was trained by more than one version of the code."""
+    earlier: list[dict[str, Any]] = []
+    if from_iteration is not None:
+        if previous is None:
+            earlier = [{"from_iteration": None, "unreadable": True}]
+        elif isinstance(previous.get("attempts"), list):
+            earlier = list(previous["attempts"])
+        else:
+            earlier = [{"from_iteration": None, **{k: previous.get(k) for k in ATTEMPT_KEYS}}]
+    this = {"from_iteration": int(from_iteration or 0), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            **{k: current.get(k) for k in ATTEMPT_KEYS}}
+    return {**current, "attempts": [*earlier, this]}
+
+
+def revisions(prov: dict[str, Any]) -> list[str]:
+    """The git revisions (first 10 characters, "+dirty" when the tree was) a run was trained and
+    evaluated with, in attempt order without repeats: its attempts', else its one git record."""
+    records = [a.get("git") or {} for a in prov.get("attempts") or []] or [prov.get("git") or {}]
+    out: list[str] = []
+    for g in records:
+        rev = (g.get("revision") or "?")[:10] + ("+dirty" if g.get("dirty") else "")
+        if rev not in out:
+            out.append(rev)
+    return out
+
