@@ -129,6 +129,10 @@ def _sweep(argv: list[str]) -> int:
         from ilad_bench.harness.job import prepare_shared
 
         prepare_shared(jobs, workers=cfg.workers or default_workers())
+    # imported before the jobs run, so that a sweep of hours ends on the code it began with (a
+    # checkout updated meanwhile once broke the final table's import after the results were written)
+    from ilad_bench.harness import results as results_mod, tables
+
     results = run_jobs(jobs, cfg.executor, cfg.workers, cfg.ray_address)
     failed = [r for r in results if r.get("status") == "failed"]
     for r in failed:
@@ -141,8 +145,6 @@ def _sweep(argv: list[str]) -> int:
     if not failed:
         print(f"all {len(results)} job(s) finished; tables: ilad-bench table --runs {outs[0] if len(outs) == 1 else paths.runs_dir()}", file=sys.stderr)
     if cfg.table:
-        from ilad_bench.harness import results as results_mod, tables
-
         found = [r for out in outs for r in results_mod.collect(Path(out))[0]]
         sys.stdout.write(tables.render(tables.build(found, reps=1000), "markdown"))
     return 1 if failed else 0
