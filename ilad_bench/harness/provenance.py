@@ -160,4 +160,3 @@ def revisions(prov: dict[str, Any]) -> list[str]:
         if rev not in out:
             out.append(rev)
     return out
-
