@@ -340,3 +340,13 @@ def test_a_failing_job_prints_one_line_and_keeps_the_traceback(tmp_path: Path, c
 
     # the suite's own errors stay as they are worded
     assert failure_line(IladBenchError("demo dataset x is corrupt; regenerate it")) == "demo dataset x is corrupt; regenerate it"
+
+
+def test_a_resume_on_other_demos_is_refused(tmp_path: Path) -> None:
+    from ilad_bench.harness.job import _check_same_demos
+
+    now = {"path": "demos/x.h5", "sha256": "b" * 64}
+    _check_same_demos(tmp_path, {"demos": {"sha256": "b" * 64}}, now)  # the same dataset: resumes
+    _check_same_demos(tmp_path, {"demos": None}, now)  # no demo record: the config hash pins the settings
+    with pytest.raises(IladBenchError, match="resuming would mix the two"):
+        _check_same_demos(tmp_path, {"demos": {"sha256": "a" * 64}}, now)

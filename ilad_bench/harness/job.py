@@ -357,13 +357,11 @@ def demo_path(prof: dict[str, Any], category: str, train_ids: list[str] | None, 
     )
 
 
-def _check_same_demos(run_dir: Path, demos_id: dict[str, Any]) -> None:
+def _check_same_demos(run_dir: Path, previous: dict[str, Any], demos_id: dict[str, Any]) -> None:
     """Refuse to resume a run on demos other than those it started with (the dataset's identity
-    is its content hash, recorded in provenance.json): the checkpoints learned from the others."""
-    try:
-        before = (read_json(run_dir / "provenance.json").get("demos") or {}).get("sha256")
-    except (OSError, ValueError):
-        return  # no readable record: the config hash already pins the demo settings
+    is its content hash, recorded in `previous`, the folder's provenance.json): the checkpoints
+    learned from the others."""
+    before = (previous.get("demos") or {}).get("sha256")
     if before is not None and before != demos_id["sha256"]:
         raise IladBenchError(
             f"{run_dir} was trained on demos with SHA-256 {before[:12]}..., but {demos_id['path']} now has "
@@ -660,13 +658,13 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
     demos_id = None if demos_file is None else {"path": str(demos_file), "sha256": provenance.hash_path(demos_file)}
     store0 = FileCheckpointStore(run_dir, keep=int(h["keep_checkpoints"]))
     found = store0.load_latest()
-    if found is not None and demos_id is not None:
-        _check_same_demos(run_dir, demos_id)
     resume_it = None if found is None else found[0]
-    try:
+    try:  # a resume: the folder's record of the earlier attempts, read once for both uses below
         previous = read_json(run_dir / "provenance.json") if resume_it is not None else None
     except (OSError, ValueError):
-        previous = None
+        previous = None  # no readable record: the config hash already pins the demo settings
+    if previous is not None and demos_id is not None:
+        _check_same_demos(run_dir, previous, demos_id)
     current = provenance.collect(job.method, spec, assets=tasks["asset_hashes"], demos=demos_id)
     atomic_write_json(run_dir / "provenance.json", provenance.with_attempts(current, previous, resume_it))
     elapsed_before = 0.0 if found is None else float(found[2].get("elapsed_s", 0.0))
