@@ -444,3 +444,58 @@ def test_an_entry_keeps_its_runs_attempts_and_the_readme_names_every_revision(tm
     assert [a["from_iteration"] for a in entry["provenance"]["attempts"]] == [0, 75]
     assert "| " + "0" * 10 + ", " + "1" * 10 + "+dirty |" in (board / "README.md").read_text()
 
+
+
+def _cpu_files(board: Path) -> list[tuple[Path, dict]]:
+    """The results files of `board` filed under profile cpu (the fixture's hand-made quick rows
+    match no profile)."""
+    return [(p, d) for p, d in leaderboard.load_all(board) if d["profile"] == "cpu"]
+
+
+def _write_ablation_run(root: Path, overrides: list[str], seed: int = 0) -> Path:
+    """A finished ILAD run folder of built-in profile cpu with `overrides`, its config.json built
+    as `run` builds it (`job.run_config`) and its eval_test.json naming the overrides its row
+    label shows (`job.overrides_in_label`), as the harness writes them."""
+    from ilad_bench.harness.job import Job, overrides_in_label, resolve_method, run_config, scoped_profile
+    from ilad_bench.profiles import load_profile
+
+    spec = resolve_method("ilad")
+    job = Job(method="ilad", category="can", seed=seed, profile=scoped_profile(spec, load_profile("cpu", overrides)), out=str(root))
+    config = run_config(job, job.resolve())
+    rd = _write_run(root, "ilad", config["label"], "can", seed, 0.5, demos="d" * 64)
+    atomic_write_json(rd / "config.json", config)
+    res = read_json(rd / "eval_test.json")
+    atomic_write_json(rd / "eval_test.json", {**res, "variant": config["variant"], "profile": "cpu", "overrides": overrides,
+                                              "overrides_in_label": overrides_in_label(spec, job.profile, config["variant"])})
+    return rd
+
+
+def test_a_row_of_a_builtin_profile_with_an_override_its_label_shows_is_checked_with_it(board: Path, tmp_path: Path) -> None:
+    """`--set method.ilad.lambda0_prime=0` at cpu is the row "ILAD (T=50, lambda0'=0, 20 demos)"
+    of profile cpu: `check` and `rename` resolve cpu with that override (session 33's ablation
+    failed `check`, which resolved cpu without it)."""
+    ablation = ["method.ilad.lambda0_prime=0"]
+    _write_ablation_run(tmp_path / "abl", [*ablation, "harness.cores_per_job=1"])
+    (path,), _ = leaderboard.add([tmp_path / "abl"], root=board)
+    data = read_json(path)
+    assert data["profile"] == "cpu" and "lambda0'=0" in data["label"]
+    assert data["settings"]["label_overrides"] == ablation  # cores_per_job changes no result: not part of it
+    assert leaderboard.stale_profile_rows(_cpu_files(board)) == ([], [])
+    # the same file without the field (as added before it existed) is what check refused
+    legacy = {**data, "settings": {k: v for k, v in data["settings"].items() if k != "label_overrides"}}
+    problems, _ = leaderboard.stale_profile_rows([(path, legacy)])
+    assert len(problems) == 1 and "profile 'cpu' resolves to today" in problems[0]
+    # a run whose settings are not cpu's with the override is named with it
+    off = {**data, "runs": [{**data["runs"][0], "settings_hash": "0" * 64}]}
+    problems, _ = leaderboard.stale_profile_rows([(path, off)])
+    assert len(problems) == 1 and "profile 'cpu' with method.ilad.lambda0_prime=0 (its label's overrides)" in problems[0]
+    # a plain ILAD run of cpu has no label overrides: the field is left out
+    _write_ablation_run(tmp_path / "plain", [])
+    (plain,), _ = leaderboard.add([tmp_path / "plain"], root=board)
+    assert plain != path and "label_overrides" not in read_json(plain)["settings"]
+    # renamed away and back, the row keeps its override and may take the built-in name again
+    moved = leaderboard.rename_profile("cpu", "cpu-x", root=board, methods=["ilad"])
+    assert len(moved) == 2 and sorted(read_json(p)["settings"].get("label_overrides", []) for p in moved) == [[], ablation]
+    back = leaderboard.rename_profile("cpu-x", "cpu", root=board, methods=["ilad"])
+    assert sorted(back) == sorted([path, plain])
+    assert leaderboard.stale_profile_rows(_cpu_files(board)) == ([], [])

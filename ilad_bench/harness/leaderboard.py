@@ -149,6 +149,31 @@ def _entry(r: results_mod.Result) -> dict[str, Any]:
         raise IladBenchError(_one_line(f"{_show(r.run_dir / results_mod.RESULT_FILE)}: {e}")) from e
 
 
+def _label_overrides_of(r: results_mod.Result) -> dict[str, list[str]]:
+    """`{"label_overrides": [...]}` for a results file's settings: the overrides of run `r`'s
+    profile that its row label shows (result's `overrides_in_label`, "lambda0'=0" for
+    `method.ilad.lambda0_prime=0`), which its profile label leaves out; `check` resolves the
+    profile with them. Empty (no key) when there are none, or for a run from before the field."""
+    shown = _run_json(r.run_dir, results_mod.RESULT_FILE).get("overrides_in_label") or []
+    if not isinstance(shown, list) or not all(isinstance(o, str) for o in shown):
+        raise IladBenchError(f"{_show(r.run_dir / results_mod.RESULT_FILE)}: overrides_in_label is not a list of strings")
+    return {"label_overrides": list(shown)} if shown else {}
+
+
+def label_overrides(data: dict[str, Any]) -> list[str]:
+    """The overrides that results file content `data`'s row label shows and its profile label
+    leaves out (`settings.label_overrides`; none for files from before session 34): part of what
+    its runs' settings are, with the profile and the overrides after " + "."""
+    return list((data.get("settings") or {}).get("label_overrides") or [])
+
+
+def _with_label_overrides(data: dict[str, Any]) -> str:
+    """" with X Y (its label's overrides)" for a message about a profile resolved with the
+    overrides results file content `data`'s label shows (`label_overrides`); "" without them."""
+    shown = label_overrides(data)
+    return f" with {' '.join(shown)} (its label's overrides)" if shown else ""
+
+
 def _no_runs(run_roots: list[Path], skipped: list[str], shown: int = 5) -> str:
     """The one-line error of an `add` that found nothing to add, with the reasons `table` gives."""
     where = ", ".join(_show(rr) for rr in run_roots)
@@ -199,7 +224,8 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False,
             "profile": profile, "runs": []}
         data = copy.deepcopy(base)
         # what tables select rows by: one settings per file (the runs share their settings_hash)
-        data["settings"] = {"method_config": rs[0].method_config, "demos": rs[0].demos}
+        data["settings"] = {"method_config": rs[0].method_config, "demos": rs[0].demos,
+                            **_label_overrides_of(rs[0])}
         new = []
         for r in rs:
             e = _entry(r)
@@ -335,7 +361,7 @@ def rename_profile(old: str, new: str, root: Path | None = None, methods: list[s
             if other:
                 raise IladBenchError(
                     f"{_show(p)}: its {other[0]['category']} seed {other[0]['seed']} run was made with other settings than "
-                    f"built-in profile {new!r} resolves to today (settings hash {str(other[0].get('settings_hash'))[:12]}, "
+                    f"built-in profile {new!r}{_with_label_overrides(d)} resolves to today (settings hash {str(other[0].get('settings_hash'))[:12]}, "
                     f"expected {expected[0][:12]}); file the rows under a name of their own")
         data = {**copy.deepcopy(d), "profile": new}
         validate(data, root)
@@ -380,10 +406,10 @@ def profile_settings_hashes(method: str, profile: str, overrides: list[str] | No
 
 def runs_off_profile(data: dict[str, Any], profile: str,
                      overrides: list[str] | None = None) -> tuple[tuple[str, str, str], list[dict[str, Any]]]:
-    """(the settings hashes built-in `profile` with `overrides` resolves to today for the method
-    of results file content `data`, `profile_settings_hashes`; the runs of `data` whose settings
-    hash is none of them)."""
-    expected = profile_settings_hashes(data["method"], profile, overrides)
+    """(the settings hashes built-in `profile` with `overrides` and the overrides `data`'s label
+    shows (`label_overrides`) resolves to today for the method of results file content `data`,
+    `profile_settings_hashes`; the runs of `data` whose settings hash is none of them)."""
+    expected = profile_settings_hashes(data["method"], profile, [*(overrides or []), *label_overrides(data)])
     return expected, [e for e in data["runs"] if e.get("settings_hash") not in expected]
 
 
@@ -432,7 +458,7 @@ def stale_profile_rows(files: list[tuple[Path, dict[str, Any]]]) -> tuple[list[s
             problems.append(
                 f"{_show(path)}: its {e['category']} seed {e['seed']} run (revision "
                 f"{str(((e.get('provenance') or {}).get('git') or {}).get('revision'))[:7]}) was made with other "
-                f"settings than profile {data['profile']!r} resolves to today (settings hash "
+                f"settings than profile {data['profile']!r}{_with_label_overrides(data)} resolves to today (settings hash "
                 f"{str(e.get('settings_hash'))[:12]}, expected {expected[0][:12]}): the profile changed "
                 f"since. File the profile's rows under a name of their own (`ilad-bench leaderboard rename "
                 f"{data['profile']} {data['profile']}-old`), or restore the profile")
