@@ -445,7 +445,6 @@ def test_an_entry_keeps_its_runs_attempts_and_the_readme_names_every_revision(tm
     assert "| " + "0" * 10 + ", " + "1" * 10 + "+dirty |" in (board / "README.md").read_text()
 
 
-
 def _cpu_files(board: Path) -> list[tuple[Path, dict]]:
     """The results files of `board` filed under profile cpu (the fixture's hand-made quick rows
     match no profile)."""
