@@ -88,6 +88,22 @@ def test_collect_skips_unfinished_and_corrupt(runs: Path) -> None:
     assert any("outside [0, 1]" in s for s in skipped)
 
 
+def test_collect_reads_the_overrides_a_label_shows_and_skips_malformed_ones(tmp_path: Path) -> None:
+    """A result's `overrides_in_label` becomes its Result's `label_overrides` (what `leaderboard
+    add` files as the row's settings); one that is not a list of strings makes the folder corrupt,
+    named in the warning, instead of a label built from a string's characters."""
+    rd = _write_job(tmp_path / "runs", "ilad", [], "can", 0, 0.5)
+    res = read_json(rd / "eval_test.json")
+    atomic_write_json(rd / "eval_test.json", {**res, "overrides_in_label": ["method.ilad.lambda0_prime=0"]})
+    (found,), skipped = results.collect(tmp_path / "runs")
+    assert found.label_overrides == ("method.ilad.lambda0_prime=0",) and skipped == []
+    atomic_write_json(rd / "eval_test.json", {**res, "overrides_in_label": "method.ilad.lambda0_prime=0"})
+    found, (warning,) = results.collect(tmp_path / "runs")
+    assert found == [] and "skipping corrupt" in warning and "'overrides_in_label' is not a list of strings" in warning
+    atomic_write_json(rd / "eval_test.json", {**res, "overrides": [1]})
+    assert results.collect(tmp_path / "runs")[0] == []
+
+
 def test_main_table_cells_mean_std_n_and_missing(runs: Path) -> None:
     found, _ = results.collect(runs)
     t = tables.build(found, table="main", reps=200)

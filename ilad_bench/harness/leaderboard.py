@@ -149,17 +149,6 @@ def _entry(r: results_mod.Result) -> dict[str, Any]:
         raise IladBenchError(_one_line(f"{_show(r.run_dir / results_mod.RESULT_FILE)}: {e}")) from e
 
 
-def _label_overrides_of(r: results_mod.Result) -> dict[str, list[str]]:
-    """`{"label_overrides": [...]}` for a results file's settings: the overrides of run `r`'s
-    profile that its row label shows (result's `overrides_in_label`, "lambda0'=0" for
-    `method.ilad.lambda0_prime=0`), which its profile label leaves out; `check` resolves the
-    profile with them. Empty (no key) when there are none, or for a run from before the field."""
-    shown = _run_json(r.run_dir, results_mod.RESULT_FILE).get("overrides_in_label") or []
-    if not isinstance(shown, list) or not all(isinstance(o, str) for o in shown):
-        raise IladBenchError(f"{_show(r.run_dir / results_mod.RESULT_FILE)}: overrides_in_label is not a list of strings")
-    return {"label_overrides": list(shown)} if shown else {}
-
-
 def label_overrides(data: dict[str, Any]) -> list[str]:
     """The overrides that results file content `data`'s row label shows and its profile label
     leaves out (`settings.label_overrides`; none for files from before session 34): part of what
@@ -224,8 +213,9 @@ def add(run_roots: list[Path], root: Path | None = None, replace: bool = False,
             "profile": profile, "runs": []}
         data = copy.deepcopy(base)
         # what tables select rows by: one settings per file (the runs share their settings_hash)
+        # the overrides its label shows and its profile label leaves out: `check` resolves the profile with them
         data["settings"] = {"method_config": rs[0].method_config, "demos": rs[0].demos,
-                            **_label_overrides_of(rs[0])}
+                            **({"label_overrides": list(rs[0].label_overrides)} if rs[0].label_overrides else {})}
         new = []
         for r in rs:
             e = _entry(r)

@@ -40,6 +40,10 @@ class Result:
     """The method's resolved config (config.json's `method_config`): what tables select rows by."""
     demos: dict[str, Any] | None = None
     """The demo settings the method learned from (the profile's [demos]); None when it used none."""
+    label_overrides: tuple[str, ...] = ()
+    """The profile overrides the row label shows and `profile` leaves out (the result's
+    `overrides_in_label`, "lambda0'=0" for `method.ilad.lambda0_prime=0`); empty for a run that
+    has none or predates the field."""
 
     def metric(self, name: str) -> float | None:
         """One of `METRICS` (None when this result does not have it)."""
@@ -55,6 +59,10 @@ def _check(data: Any) -> str | None:
         ok = isinstance(v, (int, float)) and not isinstance(v, bool) if t is float else isinstance(v, t)
         if not ok:
             return f"field {k!r} missing or not {t.__name__}"
+    for k in ("overrides", "overrides_in_label"):  # optional; what the profile label is made of
+        v = data.get(k)
+        if v is not None and not (isinstance(v, list) and all(isinstance(o, str) for o in v)):
+            return f"field {k!r} is not a list of strings"
     for k in METRICS:  # the required ones were type-checked above; lifted_at_end is optional
         v = data.get(k)
         if v is None:
@@ -107,7 +115,7 @@ def load_result(run_dir: Path) -> Result:
         success_once=float(data["success_once"]), trials=int(data.get("trials", 0)),
         train_wall_s=float(data.get("train_wall_s", 0.0)), run_dir=Path(run_dir),
         lifted_at_end=None if data.get("lifted_at_end") is None else float(data["lifted_at_end"]),
-        **run_settings(run_dir),
+        label_overrides=tuple(data.get("overrides_in_label") or ()), **run_settings(run_dir),
     )
 
 
