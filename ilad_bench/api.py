@@ -29,7 +29,9 @@ Obs = dict  # dict[str, torch.Tensor], batched on the first axis
 @runtime_checkable
 class VecEnv(Protocol):
     """A batched environment (ManiSkill's GPU envs, or CPU envs in worker processes) with
-    torch tensors in and out, leading dimension `num_envs`, auto-reset off."""
+    torch tensors in and out, leading dimension `num_envs`, auto-reset off. Optional (the
+    suite's envs have it): `object_ids() -> list[str]`, the object of each env's episode, which
+    the evaluation records per trial (`harness.evaluate`)."""
 
     num_envs: int
     max_episode_steps: int

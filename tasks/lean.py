@@ -434,6 +434,10 @@ class LeanRelocateVecEnv:
         """(B, K, 3) world positions of the hand keypoints."""
         return torch.cat(self._each("hand_keypoints"))
 
+    def object_ids(self) -> list[str]:
+        """The object id of each environment's current episode (what the evaluation records per trial)."""
+        return [oid for ids in self._each("current_object_ids") for oid in ids]
+
     def close(self) -> None:
         """Close the environments and worker processes."""
         for s in self._scenes:

@@ -447,6 +447,10 @@ class ILADRelocateEnv(BaseEnv):
         """(B, 3) world position of the object's centre of mass."""
         return self.centre_of_mass(self.obj.pose.raw_pose)
 
+    def current_object_ids(self) -> list[str]:
+        """The object id of each env's current episode (B names; the pool's asset of the reset)."""
+        return [self.assets[int(i)].object_id for i in self.asset_idx.reshape(-1).tolist()]
+
     def object_pose(self) -> torch.Tensor:
         """(B, 7) [centre of mass, quaternion wxyz] of the object."""
         return object_pose_from(self.obj.pose.raw_pose, self._com_all[self.asset_idx])

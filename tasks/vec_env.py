@@ -260,6 +260,12 @@ class RelocateVecEnv:
             return _stack_trees(self._call("hand_keypoints"))
         return self._env.unwrapped.agent.keypoint_positions()
 
+    def object_ids(self) -> list[str]:
+        """The object id of each environment's current episode (what the evaluation records per trial)."""
+        if self._async is not None:
+            return [oid for ids in self._call("current_object_ids") for oid in ids]
+        return self._env.unwrapped.current_object_ids()
+
     def close(self) -> None:
         """Close the environment(s) and worker processes."""
         if self._async is not None:

@@ -28,6 +28,9 @@ def test_smoke_sweep_two_methods_two_seeds_then_table(tmp_path: Path, capsys: py
             res = read_json(rd / "eval_test.json")
             assert res["split"] == "test" and res["trials"] == 4 and res["seed"] == seed
             assert all(t["success_once"] or not t["success_at_end"] for t in res["per_trial"])
+            # each trial names its unseen object; the per-object sums cover every trial
+            assert {t["object_id"] for t in res["per_trial"]} <= set(res["test_objects"])
+            assert sum(v["trials"] for v in res["per_object"].values()) == res["trials"]
             prov = read_json(rd / "provenance.json")
             assert prov["assets"]["test"]["sha256"] and prov["assets"]["train"]["sha256"]
             if folder.startswith("ilad"):

@@ -295,3 +295,41 @@ def test_summarize_gains_by_phase_hand_computed() -> None:
     assert rows[0] == {"steps": "0-29", "gain": {"x": 2.0, "y": 0.5}, "cross": 1.0, "samples": 2}  # |2|,|-2|,0,0
     assert rows[1]["gain"] == {"x": 5.0, "y": 0.0} and rows[1]["cross"] == 0.0
     assert rows[2]["gain"] == {"x": -2.0, "y": 4.0} and rows[2]["cross"] == 0.5  # (|1| + 0) / 2
+
+
+class NamedToyVecEnv(ToyVecEnv):
+    """The toy task whose episodes name an object, as the suite's envs do (`object_ids()`): "odd"
+    or "even" by the parity of the reset seed."""
+
+    def reset(self, seed: int | list[int] | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+        self.names = ["odd" if s % 2 else "even" for s in seeds]
+        return super().reset(seed=seeds, options=options)
+
+    def object_ids(self) -> list[str]:
+        return list(self.names)
+
+
+def test_evaluate_names_each_trials_object_and_sums_success_per_object() -> None:
+    from ilad_bench.harness.evaluate import evaluate, per_object_success
+
+    assert "object_id" not in evaluate(ToyAgent(0.0, np.zeros(2)), ToyVecEnv(2, "train", 0), 3, seed_base=4)["per_trial"][0]
+    # 5 trials in batches of 2 (the last batch's spare env is no trial): seeds 4..8
+    res = evaluate(ToyAgent(20.0, np.zeros(2)), NamedToyVecEnv(2, "train", 0), 5, seed_base=4)
+    assert [t["object_id"] for t in res["per_trial"]] == ["even", "odd", "even", "odd", "even"]
+    assert res["per_object"] == {"even": {"trials": 3, "success_at_end": 1.0}, "odd": {"trials": 2, "success_at_end": 1.0}}
+    # by hand: a wins 1 of 2, b 0 of 1, c 1 of 1, in the order of their first trials; unnamed trials left out
+    trials = [{"object_id": "b", "success_at_end": False}, {"object_id": "a", "success_at_end": True},
+              {"object_id": "a", "success_at_end": False}, {"success_at_end": True}, {"object_id": "c", "success_at_end": True}]
+    assert list(per_object_success(trials).items()) == [("b", {"trials": 1, "success_at_end": 0.0}),
+                                                        ("a", {"trials": 2, "success_at_end": 0.5}),
+                                                        ("c", {"trials": 1, "success_at_end": 1.0})]
+    assert per_object_success([{"success_at_end": True}]) == {}
+
+
+def test_eval_prints_the_objects_worst_first() -> None:
+    from ilad_bench.commands.eval import per_object_line
+
+    line = per_object_line({"a": {"trials": 2, "success_at_end": 0.5}, "b": {"trials": 5, "success_at_end": 0.0},
+                            "c": {"trials": 1, "success_at_end": 0.5}})
+    assert line == "b 0.00 (5), a 0.50 (2), c 0.50 (1)"

@@ -34,6 +34,8 @@ def _episodes(category: str, obs_mode: str, seeds: list[int], steps: int, worker
         ref_trace, lean_trace = [], []
         ref = [g.reset(seed=s) for g, s in zip(gyms, seeds)]
         lobs, _ = lean.reset(seed=seeds)
+        # both name each episode's object (what the evaluation records per trial), the same ones
+        assert lean.object_ids() == [oid for g in gyms for oid in g.object_ids()]
         ref_obs = {k: torch.cat([o[0][k] for o in ref]) for k in ref[0][0]}
         ref_trace.append(ref_obs)
         lean_trace.append(lobs)

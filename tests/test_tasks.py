@@ -378,6 +378,13 @@ def test_async_cpu_vec_env_batches_workers() -> None:
         obs, _ = env.reset(seed=0)
         assert obs["state"].shape == (2, STATE_DIM) and obs["object_pointcloud"].shape == (2, 512, 3)
         assert not torch.equal(obs["state"][0], obs["state"][1])
+        # each worker names its own episode's object: the one an in-process env draws for its seed
+        one = make_vec_env("can", 1, object_ids=[CAN, "can-003"], seed=0)
+        try:
+            drawn = [(one.reset(seed=s), one.object_ids())[1][0] for s in (0, 1)]
+        finally:
+            one.close()
+        assert env.object_ids() == drawn and set(drawn) <= {CAN, "can-003"}
         snap = env.get_state()
         o1, r1, te, tr, info = env.step(torch.zeros(2, 22))
         assert r1.shape == (2,) and te.shape == (2,) and info["success"].shape == (2,)

@@ -155,9 +155,18 @@ def main(argv: list[str]) -> int:
         res["video"] = str(cfg.video)
     if cfg.out is not None:
         atomic_write_json(cfg.out, res)
-    summary = {k: v for k, v in res.items() if k != "per_trial"}
+    summary = {k: v for k, v in res.items() if k not in ("per_trial", "per_object")}
     print(json.dumps(summary, indent=2))
+    if res.get("per_object"):
+        print("per object, worst first (success_at_end, trials): " + per_object_line(res["per_object"]))
     return 0
+
+
+def per_object_line(per_object: dict[str, dict[str, Any]]) -> str:
+    """`evaluate`'s `per_object` as one line, the objects with the lowest success first (ties in
+    the order of their first trials): "remote-056 0.00 (5), remote-036 0.00 (2), ..."."""
+    order = sorted(per_object.items(), key=lambda kv: kv[1]["success_at_end"])
+    return ", ".join(f"{oid} {v['success_at_end']:.2f} ({v['trials']})" for oid, v in order)
 
 
 def _video(cfg: EvalConfig, prof: dict, mcfg: Any, job: Any, agent: Any, seed_base: int) -> None:

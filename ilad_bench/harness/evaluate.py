@@ -12,7 +12,9 @@ resting height) get `lifted_at_end`, and those with `obj_to_goal_dist` get `goal
 (metres): graded figures for budgets too small to reach the goal, never the headline. Tasks whose
 info has `object_pose` and `goal_pos` also get, per trial, `object_pos_at_end` and `goal_pos`
 ([x, y, z] in metres): where each trial ended against its goal, so a policy that carries to one
-fixed place whatever the goal shows in `eval_test.json` without a replay.
+fixed place whatever the goal shows in `eval_test.json` without a replay. Envs with an
+`object_ids()` method (the suite's: the object of each env's episode) give each trial its
+`object_id`, and the result `per_object` (`per_object_success`): which unseen objects fail.
 """
 
 from __future__ import annotations
@@ -42,13 +44,26 @@ def to_numpy(x: Any) -> np.ndarray:
     return np.asarray(x)
 
 
+def per_object_success(per_trial: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """{object_id: {"trials", "success_at_end" (share of them)}} over the trials that name their
+    object, keyed in the order of the ids' first trials; empty when none does."""
+    counts: dict[str, list[int]] = {}
+    for t in per_trial:
+        if t.get("object_id") is not None:
+            c = counts.setdefault(str(t["object_id"]), [0, 0])
+            c[0] += 1
+            c[1] += bool(t["success_at_end"])
+    return {oid: {"trials": n, "success_at_end": wins / n} for oid, (n, wins) in counts.items()}
+
+
 def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str, Any]:
     """Run `trials` episodes of `agent` (deterministic) in `env`, batched by `env.num_envs`.
 
     Returns the means `success_at_end`, `success_once`, `return` (undiscounted episode return),
     `episode_len`, `lifted_at_end` and `goal_dist_at_end` when the task reports them (else None),
     and per-trial lists `per_trial` ({seed, success_at_end, success_once, return, ...}, with the
-    `POSITIONS` when the task reports them).
+    `POSITIONS` when the task reports them, and `object_id` when the env has `object_ids()`),
+    summed per object in `per_object` (`per_object_success`).
     """
     import torch
 
@@ -56,11 +71,13 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
         raise ValueError("trials must be positive")
     n_env = int(env.num_envs)
     horizon = int(env.max_episode_steps)
+    object_ids = getattr(env, "object_ids", None)  # optional: a plugin's VecEnv need not have it
     per_trial: list[dict[str, Any]] = []
     with torch.no_grad():
         for start in range(0, trials, n_env):
             seeds = [seed_base + start + j for j in range(n_env)]
             obs, _ = env.reset(seed=seeds)
+            ids = list(object_ids()) if callable(object_ids) else None
             alive = np.ones(n_env, dtype=bool)
             at_end = np.zeros(n_env, dtype=bool)
             once = np.zeros(n_env, dtype=bool)
@@ -94,6 +111,7 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
                     "success_once": bool(once[j]),
                     "return": float(ret[j]),
                     "episode_len": int(length[j]),
+                    **({"object_id": str(ids[j])} if ids is not None else {}),
                 }
                 for key, values in graded.items():
                     name, kind = GRADED[key]
@@ -110,6 +128,7 @@ def evaluate(agent: Agent, env: VecEnv, trials: int, seed_base: int) -> dict[str
         "episode_len": float(np.mean([t["episode_len"] for t in per_trial])),
         **{name: (float(np.mean([t[name] for t in per_trial])) if all(name in t for t in per_trial) else None)
            for name, _ in GRADED.values()},
+        "per_object": per_object_success(per_trial),
         "per_trial": per_trial,
     }
 

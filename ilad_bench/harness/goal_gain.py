@@ -135,6 +135,7 @@ def goal_gain(agent: Agent, env: VecEnv, trials: int, seed_base: int, shift: flo
         """`env`, counting resets (batches) and the steps since the last one."""
 
         num_envs, max_episode_steps = env.num_envs, env.max_episode_steps
+        object_ids = getattr(env, "object_ids", None)  # the trials' objects, where the env names them
 
         def reset(self, seed: Any = None, options: dict | None = None) -> Any:
             clock["t"], clock["resets"] = 0, clock["resets"] + 1
