@@ -34,7 +34,8 @@ class RunConfig:
     profile: str = "quick"
     """Profile: smoke (whole pipeline in about a minute), quick (the fast look: about an hour per
     category on 2 cores), cpu (quick with 4x the training episodes: 0.9-3.2 h of training per job
-    in the filed runs, two jobs at a time on 2 cores; up to 5 h on a slower VM), paper (the paper's settings), or a path to a .toml file."""
+    in the filed runs, two jobs at a time on 2 cores; up to 5 h on a slower VM), paper (the
+    paper's settings), or a path to a .toml file."""
     demos: int | None = None
     """Demonstrations per category (100, or 1000 = "large"); same as --set demos.num=N."""
     set: tuple[str, ...] = ()
