@@ -13,7 +13,8 @@ Per environment, phases advance on measured conditions with step caps:
   approach  palm to a pre-grasp `retreat` m back along the palm normal, fingers open;
   descend   palm to the grasp pose (the object's centre `forward` m ahead of the palm along the
             fingers, `depth` m below it across the palm);
-  close     fingers to `CLOSED_FINGERS` (past the contact, so the drives press), palm held;
+  close     fingers to `CLOSED_FINGERS` (past the contact, so the drives press), palm held
+            (`close_steps`; `top_close_steps` for top grasps);
   lift      palm `lift` m up;
   carry     every step the base moves by goal - object (closed loop), fingers held closed;
             lift and carry move the palm at most `carry_speed` m per step.
@@ -67,7 +68,15 @@ class OracleConfig:
     descend_steps: int = 20
     """Most control steps of the descent."""
     close_steps: int = 12
-    """Control steps of closing the fingers (lead-limited and filtered targets take about 0.5 s)."""
+    """Control steps of closing the fingers (lead-limited and filtered targets take about 0.5 s);
+    side grasps, and `start="close"` (liftability, the demos' grasp test), whose grasp is not planned."""
+    top_close_steps: int = 4
+    """The same for top grasps (flat lying objects: remotes): the lift starts while the fingers
+    still close. A long squeeze on the table pushes a thin remote out of the pinch before the
+    lift. Measured (session 37, no noise), 12 / 8 / 6 / 4 steps: training remotes (seeds 0-159)
+    0.49 / 0.59 / 0.66 / 0.69 success (seeds 0-319: 6 0.65, 4 0.71); unseen remotes (100
+    episodes) 0.50 / 0.60 / 0.72 / 0.62. Side grasps keep 12 (8 steps, 80 episodes: mug 0.93 ->
+    0.85, bottle 0.74 -> 0.73)."""
     close_ramp: int = 8
     """Steps over which the finger targets move linearly from open to closed (0: at once). A
     target that jumps to the closed pose slams the fingers shut and knocks lying objects away
@@ -95,7 +104,7 @@ class OracleConfig:
             raise IladBenchError(f"oracle carry_speed={self.carry_speed}: give a speed >= 0 (m per step; 0: no cap)")
         if self.mode not in ("auto", "top", "side"):
             raise unknown_choice("oracle mode", self.mode, ("auto", "top", "side"))
-        for name in ("approach_steps", "descend_steps", "close_steps", "close_ramp", "lift_steps"):
+        for name in ("approach_steps", "descend_steps", "close_steps", "top_close_steps", "close_ramp", "lift_steps"):
             if int(getattr(self, name)) < 0:
                 raise IladBenchError(f"oracle {name}={getattr(self, name)}: give a count >= 0")
 
@@ -167,8 +176,9 @@ class RelocateOracle:
         normal = torch.einsum("bij,j->bi", rot, torch.tensor([0.0, 0.0, -1.0]))
         palm_off = torch.einsum("bij,j->bi", rot, torch.tensor(_PALM_FROM_BASE))
         grasp = palm - self.root - palm_off
+        close_steps = torch.where(side, torch.full((b,), cfg.close_steps), torch.full((b,), cfg.top_close_steps))
         return dict(euler=euler, grasp=grasp, pre=grasp - cfg.retreat * normal, rest_z=com[:, 2].clone(),
-                    fingers0=self.open.expand(b, -1).clone(),
+                    fingers0=self.open.expand(b, -1).clone(), close_steps=close_steps,
                     phase=torch.full((b,), _APPROACH, dtype=torch.long), t=torch.zeros(b, dtype=torch.long))
 
     def _hold_plan(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -178,6 +188,7 @@ class RelocateOracle:
         obj = self._part(state, "object_pose")
         return dict(euler=q[:, 3:6].clone(), grasp=q[:, :3].clone(), pre=q[:, :3].clone(), rest_z=obj[:, 2].clone(),
                     fingers0=q[:, 6:].clone(),  # the ramp starts from the fingers' pose, not the open hand
+                    close_steps=torch.full((b,), self.cfg.close_steps),
                     phase=torch.full((b,), _CLOSE, dtype=torch.long), t=torch.zeros(b, dtype=torch.long))
 
     def _refresh(self, state: torch.Tensor, points: torch.Tensor) -> None:
@@ -212,7 +223,7 @@ class RelocateOracle:
         advance = torch.stack([
             near_pre | (t >= cfg.approach_steps),
             near_grasp | (t >= cfg.descend_steps),
-            t >= cfg.close_steps,
+            t >= p["close_steps"],
             up | (t >= cfg.lift_steps),
             torch.zeros_like(near_pre),
         ], 1).gather(1, phase[:, None]).squeeze(1)

@@ -92,6 +92,39 @@ def test_oracle_caps_its_lift_and_carry_speed() -> None:
             assert float(step[1]) == pytest.approx(0.08, abs=1e-5) and float(step[2]) > 0.3
 
 
+def test_top_grasps_close_for_top_close_steps() -> None:
+    """`OracleConfig.top_close_steps`: a flat lying object (a top grasp) leaves the close phase
+    after that many steps, an upright one (a side grasp) after `close_steps`; `start="close"`
+    plans no grasp and closes for `close_steps` whatever the object."""
+    from ilad_bench.tasks.oracle import _CLOSE, _LIFT
+    from ilad_bench.tasks.relocate import STATE_LAYOUT, state_slices
+
+    with pytest.raises(IladBenchError, match="top_close_steps"):
+        OracleConfig(top_close_steps=-1)
+    sl = state_slices()
+    state = torch.zeros(2, sum(n for _, n in STATE_LAYOUT))  # the hand's reset configuration
+    halves = (torch.tensor([0.08, 0.025, 0.01]), torch.tensor([0.03, 0.03, 0.08]))  # flat remote, upright can
+    centres = [torch.tensor([0.0, 0.0, float(h[2])]) for h in halves]
+    for i, c in enumerate(centres):
+        state[i, sl["object_pose"]] = torch.cat([c, torch.tensor([1.0, 0.0, 0.0, 0.0])])
+    obs = {"state": state, "object_pointcloud": torch.stack([_box_surface(h) + c for h, c in zip(halves, centres)])}
+    cfg = OracleConfig(close_steps=9, top_close_steps=3)
+    for start, expected in (("approach", [3, 9]), ("close", [9, 9])):
+        oracle = RelocateOracle(cfg, start=start)
+        oracle.targets(obs)  # plans from the reset configuration
+        moving = state.clone()
+        moving[:, sl["hand_qvel"]] = 0.5  # no longer a reset configuration: the plan is kept
+        moving[:, sl["hand_qpos"]][:, :3] = oracle.plan["grasp"]  # the palm at its grasp pose
+        oracle.plan["phase"] = torch.full((2,), _CLOSE)
+        oracle.plan["t"] = torch.zeros(2, dtype=torch.long)
+        closing = torch.zeros(2, dtype=torch.long)
+        for _ in range(20):
+            oracle.targets({**obs, "state": moving})
+            closing += (oracle.plan["phase"] == _CLOSE).long()
+        assert closing.tolist() == expected, start
+        assert (oracle.plan["phase"] >= _LIFT).all()
+
+
 def test_noisy_agent_is_seeded_and_clipped() -> None:
     class Const:
         def act(self, obs: dict, deterministic: bool = True) -> torch.Tensor:

@@ -230,7 +230,10 @@ class DemoSpec:
             from ilad_bench.demos.lift import LIFT_STEPS
             from ilad_bench.tasks.oracle import OracleConfig
 
-            out["grasp_test"] = {"oracle": dataclasses.asdict(OracleConfig()), "steps": LIFT_STEPS,
+            # the judge runs from start="close", which plans no grasp: the top grasps' settings
+            # (added after these keys existed) do not reach it and stay out of the key
+            judge = without_new_defaults(dataclasses.asdict(OracleConfig()), {"top_close_steps": OracleConfig.top_close_steps})
+            out["grasp_test"] = {"oracle": judge, "steps": LIFT_STEPS,
                                  "offset": [CHECK_OFFSET_M, CHECK_OFFSET_RAD]}
         return out
 
