@@ -76,7 +76,8 @@ class OracleConfig:
     lift. Measured (session 37, no noise), 12 / 8 / 6 / 4 steps: training remotes (seeds 0-159)
     0.49 / 0.59 / 0.66 / 0.69 success (seeds 0-319: 6 0.65, 4 0.71); unseen remotes (100
     episodes) 0.50 / 0.60 / 0.72 / 0.62. Side grasps keep 12 (8 steps, 80 episodes: mug 0.93 ->
-    0.85, bottle 0.74 -> 0.73)."""
+    0.85, bottle 0.74 -> 0.73). Shorter than `close_ramp`, the ramp stops halfway and the targets
+    go to the closed pose as the lift starts (the v2 finger controller's lead cap paces them)."""
     close_ramp: int = 8
     """Steps over which the finger targets move linearly from open to closed (0: at once). A
     target that jumps to the closed pose slams the fingers shut and knocks lying objects away
