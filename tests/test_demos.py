@@ -439,8 +439,10 @@ def test_spec_validation():
     assert tested.name == "bottle-train-cem-gt3-2"
     from ilad_bench.tasks.oracle import OracleConfig
 
-    # the test's judge is in the key: an oracle changed since chooses other grasps
-    assert "grasp_test" not in plain.config() and tested.config()["grasp_test"]["oracle"] == dataclasses.asdict(OracleConfig())
+    # the test's judge is in the key: an oracle changed since chooses other grasps; the top
+    # grasps' closing is not (the judge starts at "close" and plans no grasp; added later)
+    judge = {k: v for k, v in dataclasses.asdict(OracleConfig()).items() if k != "top_close_steps"}
+    assert "grasp_test" not in plain.config() and tested.config()["grasp_test"]["oracle"] == judge
 
 
 def test_pregrasp_keypoints_open_the_fingers_and_keep_the_palm():
