@@ -53,7 +53,11 @@ def load_agent(cfg: ScriptedConfig, state: dict[str, Any], ctx: MethodContext) -
     """The oracle of the checkpoint's config, acting in the task's control mode."""
     if state.get("format") != CHECKPOINT_FORMAT:
         raise IladBenchError(f"not a scripted-oracle checkpoint (format {state.get('format')!r}, expected {CHECKPOINT_FORMAT!r})")
-    return RelocateOracle(ScriptedConfig(**state["oracle_cfg"]), control_mode=control_mode(ctx))
+    saved = dict(state["oracle_cfg"])
+    # checkpoints made before `top_close_steps` existed closed every grasp for `close_steps`:
+    # evaluating one again acts as it did
+    saved.setdefault("top_close_steps", saved.get("close_steps", ScriptedConfig.close_steps))
+    return RelocateOracle(ScriptedConfig(**saved), control_mode=control_mode(ctx))
 
 
 METHOD = MethodSpec(

@@ -155,6 +155,10 @@ def test_scripted_method_trains_nothing_and_drives_the_task_control_mode(tmp_pat
         assert it == 0 and ctx.checkpoints.iterations() == [0]
         agent = spec.load_agent(cfg, state, ctx)
         assert isinstance(agent, RelocateOracle) and agent.control_mode == mode and agent.cfg.lift == 0.1
+        assert agent.cfg.top_close_steps == cfg.top_close_steps != cfg.close_steps
+    # a checkpoint from before top_close_steps existed: its top grasps closed for close_steps
+    old = {**state, "oracle_cfg": {k: v for k, v in state["oracle_cfg"].items() if k != "top_close_steps"}}
+    assert spec.load_agent(cfg, old, ctx).cfg.top_close_steps == cfg.close_steps
     with pytest.raises(IladBenchError, match="not a scripted-oracle checkpoint"):
         spec.load_agent(cfg, {"format": "other"}, ctx)
 
