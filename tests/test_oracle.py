@@ -13,7 +13,8 @@ import torch
 from ilad_bench.errors import IladBenchError
 from ilad_bench.io import read_json
 from ilad_bench.tasks.agents import floating_allegro as fa
-from ilad_bench.bench.control import INTERFACES, BenchControlConfig, NoisyAgent, measure, oracle_episodes, write
+from ilad_bench.bench.control import (INTERFACES, NOISE_GROUPS, BenchControlConfig, NoisyAgent, check_interfaces, measure,
+                                      noise_dims, oracle_episodes, render, write)
 from ilad_bench.tasks.oracle import OracleConfig, RelocateOracle, object_box
 
 CATEGORIES = ("bottle", "remote", "mug", "can", "camera")
@@ -139,6 +140,50 @@ def test_noisy_agent_is_seeded_and_clipped() -> None:
         NoisyAgent(Const(), -0.1)
 
 
+def test_noisy_agent_restricts_noise_to_action_groups_and_phases() -> None:
+    class Phased:
+        def act(self, obs: dict, deterministic: bool = True) -> torch.Tensor:
+            return torch.full((3, 22), 0.2)
+
+        @property
+        def phase_names(self) -> list[str]:
+            return ["approach", "carry", "lift"]
+
+    full = NoisyAgent(Phased(), 0.3, seed=3).act({})
+    base = NoisyAgent(Phased(), 0.3, seed=3, dims=noise_dims(["base-translation"])).act({})
+    assert torch.equal(base[:, :3], full[:, :3])  # the same draws on the noisy entries
+    assert torch.equal(base[:, 3:], torch.full((3, 19), 0.2)) and not torch.equal(base[:, :3], torch.full((3, 3), 0.2))
+    carry = NoisyAgent(Phased(), 0.3, seed=3, phases=("lift", "carry")).act({})
+    assert torch.equal(carry[0], torch.full((22,), 0.2)) and torch.equal(carry[1:], full[1:])
+    both = NoisyAgent(Phased(), 0.3, seed=3, dims=noise_dims(("fingers",)), phases=("approach",)).act({})
+    assert torch.equal(both[0, 6:], full[0, 6:]) and torch.equal(both[0, :6], torch.full((6,), 0.2))
+    assert torch.equal(both[1:], torch.full((2, 22), 0.2))
+
+    class Plain:
+        def act(self, obs: dict, deterministic: bool = True) -> torch.Tensor:
+            return torch.zeros(1, 22)
+
+    with pytest.raises(IladBenchError, match="phase_names"):
+        NoisyAgent(Plain(), 0.3, phases=("carry",))
+
+
+def test_noise_groups_and_interfaces_are_checked() -> None:
+    assert noise_dims(["all"]) == tuple(range(22)) == noise_dims(["base-translation", "base-rotation", "fingers"])
+    assert noise_dims(["base-rotation", "base-translation"]) == (0, 1, 2, 3, 4, 5)
+    assert set(NOISE_GROUPS["fingers"]) == {fa.JOINT_NAMES.index(n) for n in fa.FINGER_JOINT_NAMES}
+    with pytest.raises(IladBenchError, match="unknown noise group 'wrist'.*base-rotation"):
+        noise_dims(["wrist"])
+    with pytest.raises(IladBenchError, match="--noise-on names none"):
+        noise_dims([])
+    assert check_interfaces(("v2", "v1", "v2")) == tuple(INTERFACES)
+    with pytest.raises(IladBenchError, match="unknown interface 'v3'"):
+        check_interfaces(("v3",))
+    for bad, match in (({"noise_on": ("wrist",)}, "noise group"), ({"noise_phase": "hold"}, "noise phase"),
+                       ({"interfaces": ()}, "--interfaces names none")):  # before any simulation
+        with pytest.raises(IladBenchError, match=match):
+            measure(BenchControlConfig(categories=("can",), noise=(0.37,), episodes=1, **bad))
+
+
 def test_scripted_method_trains_nothing_and_drives_the_task_control_mode(tmp_path: Path) -> None:
     from ilad_bench.learning.context import local_context
     from ilad_bench.methods import load_method
@@ -180,6 +225,11 @@ def test_bench_control_table_shape(tmp_path: Path) -> None:
     assert len(lines) == 2 and lines[0].startswith("category,noise,episodes,v1_success_at_end")
     with pytest.raises(IladBenchError, match=".json or .csv"):
         write(rows, tmp_path / "control.txt", {})
+    # one interface, the noise on the fingers during the lift and carry only
+    one = measure(BenchControlConfig(categories=("can",), noise=(0.37,), episodes=2, objects=2, interfaces=("v2",),
+                                     noise_on=("fingers",), noise_phase="lift-carry"))
+    assert sorted(one[0]) == ["category", "episodes", "noise", "v2_lifted_at_end", "v2_success_at_end"]
+    assert render(one).splitlines()[0].split() == ["category", "noise", "v2", "success", "v2", "lifted"]
 
 
 def test_bench_control_is_listed() -> None:

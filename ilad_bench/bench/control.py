@@ -14,7 +14,11 @@ any list under `--history-independent` (a scene rebuild per episode, about twice
       limit and a command filter; `ilad_bench.tasks.agents.floating_allegro`)
 
 An RL policy's exploration noise is of this kind (the policy's initial std is 1.0 in normalized
-actions), so the table shows how much of a grasp survives it under each interface. The columns
+actions), so the table shows how much of a grasp survives it under each interface. Where it does
+the damage: `--noise-on` puts the noise on some action groups only (`NOISE_GROUPS`: the base's
+translation or rotation, the fingers) and `--noise-phase` only while the oracle grasps (approach,
+descend, close) or only while it lifts and carries (`NOISE_PHASES`); docs/tasks.md, "Where the
+noise acts". The columns
 are `success_at_end` (object within 0.1 m of the goal at the last step) and `lifted_at_end`
 (held above its resting height at the last step).
 """
@@ -31,14 +35,41 @@ import torch
 import tyro
 
 from ilad_bench.api import Agent, Obs
-from ilad_bench.errors import IladBenchError
+from ilad_bench.errors import IladBenchError, unknown_choice
 from ilad_bench.tasks.agents import floating_allegro as fa
-from ilad_bench.tasks.oracle import OracleConfig, RelocateOracle
+from ilad_bench.tasks.oracle import PHASES, OracleConfig, RelocateOracle
 
 #: Interface label -> control mode, in the table's column order.
 INTERFACES: dict[str, str] = {f"v{fa.INTERFACE_VERSION[m]}": m for m in (fa.LEGACY_CONTROL_MODE, fa.CONTROL_MODE)}
 #: Figures per interface in the table (keys of `ilad_bench.harness.evaluate.evaluate`'s result).
 FIGURES = ("success_at_end", "lifted_at_end")
+#: Action groups that can take the noise (`--noise-on`): indices into the hand's 22 actions, the
+#: same joint order in every interface (6 base joints, then 16 finger joints).
+NOISE_GROUPS: dict[str, tuple[int, ...]] = {
+    "all": tuple(range(len(fa.JOINT_NAMES))),
+    "base-translation": (0, 1, 2),
+    "base-rotation": (3, 4, 5),
+    "fingers": tuple(range(6, len(fa.JOINT_NAMES))),
+}
+#: When the noise applies (`--noise-phase`): the oracle phases (`ilad_bench.tasks.oracle.PHASES`)
+#: in which an environment's action gets it.
+NOISE_PHASES: dict[str, tuple[str, ...]] = {"always": PHASES, "grasp": ("approach", "descend", "close"),
+                                       "lift-carry": ("lift", "carry")}
+
+
+def _check_names(kind: str, flag: str, names: tuple[str, ...] | list[str], known: tuple[str, ...]) -> None:
+    """Raise for no `names` or one not in `known` (the error names the flag or the unknown one)."""
+    if not names:
+        raise IladBenchError(f"{flag} names none; give one or more of {', '.join(known)}")
+    for name in names:
+        if name not in known:
+            raise unknown_choice(kind, name, known)
+
+
+def noise_dims(groups: tuple[str, ...] | list[str]) -> tuple[int, ...]:
+    """The sorted action indices of the named `NOISE_GROUPS` (an error names an unknown group)."""
+    _check_names("noise group", "--noise-on", groups, tuple(NOISE_GROUPS))
+    return tuple(sorted({i for g in groups for i in NOISE_GROUPS[g]}))
 
 
 @dataclasses.dataclass
@@ -61,24 +92,48 @@ class BenchControlConfig:
     """Rebuild the scene on every seeded reset: each cell is then independent of the others."""
     oracle: OracleConfig = dataclasses.field(default_factory=OracleConfig)
     """The oracle's settings (its defaults unless given, e.g. --oracle.mode side)."""
+    noise_on: tuple[str, ...] = ("all",)
+    """Action groups that get the noise (all, base-translation, base-rotation, fingers); the other
+    actions are the oracle's own."""
+    noise_phase: Literal["always", "grasp", "lift-carry"] = "always"
+    """When an episode's actions get the noise: every step, only while the oracle grasps
+    (approach, descend, close) or only while it lifts and carries."""
+    interfaces: tuple[str, ...] = tuple(INTERFACES)
+    """Interfaces to run (v1, v2); the table's columns keep the order v1, v2."""
     out: Path | None = None
     """Also write the table to this file, as JSON (.json) or CSV (.csv)."""
 
 
 class NoisyAgent:
-    """An agent whose actions get seeded N(0, std^2) noise, clipped to [-1, 1]."""
+    """An agent whose actions get seeded N(0, std^2) noise, clipped to [-1, 1]: on the action
+    indices `dims` only (None: all), and, given `phases`, only in the environments whose agent is
+    in one of those phases after choosing the action (the agent's `phase_names` property, as
+    `RelocateOracle` has). The full noise is drawn every step either way, so a restricted run sees
+    the same draws on its noisy entries as the unrestricted one."""
 
-    def __init__(self, agent: Agent, std: float, seed: int = 0) -> None:
+    def __init__(self, agent: Agent, std: float, seed: int = 0, dims: tuple[int, ...] | None = None,
+                 phases: tuple[str, ...] | None = None) -> None:
         if std < 0:
             raise IladBenchError(f"noise std {std} is negative; give a std >= 0")
+        if phases is not None and not hasattr(agent, "phase_names"):
+            raise IladBenchError(f"noise by phase needs an agent with a phase_names property (the scripted oracle); got {type(agent).__name__}")
         self.agent, self.std = agent, float(std)
+        self.dims, self.phases = (None if dims is None else tuple(dims)), (None if phases is None else tuple(phases))
         self.gen = torch.Generator().manual_seed(int(seed))
 
     def act(self, obs: Obs, deterministic: bool = True) -> torch.Tensor:
         """The wrapped agent's action plus noise (the noise is the point: `deterministic` is ignored)."""
         action = torch.as_tensor(self.agent.act(obs, deterministic=True)).float().cpu()
         if self.std > 0:
-            action = action + self.std * torch.randn(action.shape, generator=self.gen)
+            noise = self.std * torch.randn(action.shape, generator=self.gen)
+            if self.dims is not None:
+                mask = torch.zeros(action.shape[-1], dtype=torch.bool)
+                mask[list(self.dims)] = True
+                noise = torch.where(mask, noise, torch.zeros_like(noise))
+            if self.phases is not None:
+                on = torch.tensor([p in self.phases for p in self.agent.phase_names], dtype=torch.bool)  # type: ignore[attr-defined]
+                noise = torch.where(on.reshape(-1, *([1] * (noise.dim() - 1))), noise, torch.zeros_like(noise))
+            action = action + noise
         return action.clamp(-1.0, 1.0)
 
 
@@ -94,15 +149,22 @@ def object_subset(category: str, split: str, limit: int) -> list[str] | None:
 def oracle_episodes(category: str, control_mode: str, noise: tuple[float, ...] = (0.0,), *, episodes: int = 20,
                     split: str = "train", seed: int = 0, object_ids: list[str] | None = None,
                     oracle_cfg: OracleConfig | None = None, history_independent: bool = False,
-                    physics: dict | None = None) -> dict[float, dict[str, Any]]:
+                    physics: dict | None = None, noise_on: tuple[str, ...] = ("all",),
+                    noise_phase: str = "always") -> dict[float, dict[str, Any]]:
     """Run the oracle (`oracle_cfg`, None: the defaults) for `episodes` episodes per noise std on
     one env (state obs, lean steps: the numbers of env.step) of `control_mode` and `physics`
-    (PhysicsSettings overrides), the stds in order; {std: evaluate() result}."""
+    (PhysicsSettings overrides), the stds in order, the noise on the action groups `noise_on`
+    during the phases `noise_phase` (`NOISE_GROUPS`, `NOISE_PHASES`); {std: evaluate() result}."""
     from ilad_bench.harness.evaluate import evaluate
     from ilad_bench.tasks.lean import LeanRelocateVecEnv
 
     if episodes < 1:
         raise IladBenchError(f"episodes={episodes}: give at least 1")
+    if noise_phase not in NOISE_PHASES:
+        raise unknown_choice("noise phase", noise_phase, tuple(NOISE_PHASES))
+    dims = noise_dims(noise_on)
+    dims_or_all = None if dims == NOISE_GROUPS["all"] else dims
+    phases = None if noise_phase == "always" else NOISE_PHASES[noise_phase]
     oracle = RelocateOracle(oracle_cfg, control_mode=control_mode)
     env = LeanRelocateVecEnv(category, 1, split=split, object_ids=object_ids, obs_mode="state", control_mode=control_mode,
                              history_independent=history_independent, physics=physics or {})
@@ -110,7 +172,7 @@ def oracle_episodes(category: str, control_mode: str, noise: tuple[float, ...] =
         out = {}
         for std in noise:
             oracle.reset()
-            out[float(std)] = evaluate(NoisyAgent(oracle, std, seed), env, episodes, seed)
+            out[float(std)] = evaluate(NoisyAgent(oracle, std, seed, dims_or_all, phases), env, episodes, seed)
         return out
     finally:
         env.close()
@@ -123,27 +185,39 @@ def measure(cfg: BenchControlConfig) -> list[dict[str, Any]]:
     cats = check_categories(list(cfg.categories))
     if not cfg.noise:
         raise IladBenchError("no noise levels: give --noise STD [STD ...]")
-    results = {(label, cat): oracle_episodes(cat, mode, cfg.noise, episodes=cfg.episodes, split=cfg.split, seed=cfg.seed,
+    labels = check_interfaces(cfg.interfaces)
+    noise_dims(cfg.noise_on)  # a bad group fails before any simulation
+    if cfg.noise_phase not in NOISE_PHASES:
+        raise unknown_choice("noise phase", cfg.noise_phase, tuple(NOISE_PHASES))
+    results = {(label, cat): oracle_episodes(cat, INTERFACES[label], cfg.noise, episodes=cfg.episodes, split=cfg.split, seed=cfg.seed,
                                              object_ids=object_subset(cat, cfg.split, cfg.objects), oracle_cfg=cfg.oracle,
-                                             history_independent=cfg.history_independent)
-               for cat in cats for label, mode in INTERFACES.items()}
+                                             history_independent=cfg.history_independent, noise_on=cfg.noise_on,
+                                             noise_phase=cfg.noise_phase)
+               for cat in cats for label in labels}
     rows = []
     for cat in cats:
         for std in cfg.noise:
             row: dict[str, Any] = {"category": cat, "noise": float(std), "episodes": cfg.episodes}
-            for label in INTERFACES:
+            for label in labels:
                 res = results[(label, cat)][float(std)]
                 row.update({f"{label}_{k}": res[k] for k in FIGURES})
             rows.append(row)
     return rows
 
 
+def check_interfaces(labels: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """`labels` in `INTERFACES` order, duplicates dropped (an error names an unknown one or none)."""
+    _check_names("interface", "--interfaces", labels, tuple(INTERFACES))
+    return tuple(label for label in INTERFACES if label in labels)
+
+
 def render(rows: list[dict[str, Any]]) -> str:
-    """The table as aligned text."""
-    cols = [f"{label} {k.split('_')[0]}" for label in INTERFACES for k in FIGURES]
+    """The table as aligned text (the interfaces whose columns the rows have)."""
+    labels = [label for label in INTERFACES if rows and f"{label}_{FIGURES[0]}" in rows[0]]
+    cols = [f"{label} {k.split('_')[0]}" for label in labels for k in FIGURES]
     lines = [f"{'category':<10}{'noise':>7}" + "".join(f"{c:>12}" for c in cols)]
     for r in rows:
-        vals = [r[f"{label}_{k}"] for label in INTERFACES for k in FIGURES]
+        vals = [r[f"{label}_{k}"] for label in labels for k in FIGURES]
         lines.append(f"{r['category']:<10}{r['noise']:>7.2f}" + "".join("-".rjust(12) if v is None else f"{v:>12.2f}" for v in vals))
     return "\n".join(lines)
 
@@ -173,7 +247,8 @@ def main(argv: list[str]) -> int:
     torch.set_num_threads(1)
     rows = measure(cfg)
     print(f"scripted oracle, {cfg.episodes} episodes per cell on {cfg.split} objects (seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}); "
-          + ", ".join(f"{label} = {mode}" for label, mode in INTERFACES.items()))
+          + ", ".join(f"{label} = {INTERFACES[label]}" for label in check_interfaces(cfg.interfaces))
+          + f"; noise on {' + '.join(cfg.noise_on)}, {cfg.noise_phase}")
     print(render(rows))
     if cfg.out is not None:
         write(rows, cfg.out, {"config": dataclasses.asdict(cfg), "interfaces": INTERFACES})
