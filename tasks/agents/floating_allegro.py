@@ -207,8 +207,9 @@ FINGER_MAX_LEAD = 0.2
 #: alpha of interface v2's command filter c_t = alpha c_{t-1} + (1 - alpha) target(a_t): per-step
 #: exploration noise on the (mid-range) abduction and thumb-rotation targets is what breaks a
 #: carry; measured (oracle, bottles, noise std 0 / 0.37): alpha 0 0.75 / 0.05, 0.5 0.70 / 0.00,
-#: 0.75 0.60 / 0.30. Session 38: 0.9 holds more at std 0.37 (40 episodes, bottle 0.33 -> 0.43, can
-#: 0.33 -> 0.53), not adopted: another value is another interface (docs/tasks.md, "Where the noise acts").
+#: 0.75 0.60 / 0.30. Session 38: 0.9 holds more at std 0.37 on side grasps (40 episodes, bottle 0.33
+#: -> 0.43, can 0.33 -> 0.53) and fails every remote (the oracle's 4-step top closing: 0.90 -> 0.00
+#: without noise); not adopted, another value is another interface (docs/tasks.md, "Where the noise acts").
 FINGER_SMOOTHING = 0.75
 
 
