@@ -186,9 +186,7 @@ def measure(cfg: BenchControlConfig) -> list[dict[str, Any]]:
     if not cfg.noise:
         raise IladBenchError("no noise levels: give --noise STD [STD ...]")
     labels = check_interfaces(cfg.interfaces)
-    noise_dims(cfg.noise_on)  # a bad group fails before any simulation
-    if cfg.noise_phase not in NOISE_PHASES:
-        raise unknown_choice("noise phase", cfg.noise_phase, tuple(NOISE_PHASES))
+    # oracle_episodes checks noise_on and noise_phase before it makes its env
     results = {(label, cat): oracle_episodes(cat, INTERFACES[label], cfg.noise, episodes=cfg.episodes, split=cfg.split, seed=cfg.seed,
                                              object_ids=object_subset(cat, cfg.split, cfg.objects), oracle_cfg=cfg.oracle,
                                              history_independent=cfg.history_independent, noise_on=cfg.noise_on,
