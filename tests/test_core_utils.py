@@ -88,6 +88,63 @@ def test_git_revision_names_the_uncommitted_paths(tmp_path) -> None:
                                                            "dirty_count": None}
 
 
+def test_code_hash_follows_the_python_source_on_disk_and_nothing_else(tmp_path) -> None:
+    import subprocess
+
+    from ilad_bench.harness import provenance
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], check=True, capture_output=True)  # noqa: E731
+    git("init", "-q")
+    (repo / "pkg").mkdir()
+    (repo / "pkg" / "code.py").write_text("x = 1\n")
+    (repo / "notes.json").write_text("{}")
+    (repo / ".gitignore").write_text("runs/\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    first = provenance.code_sha256(repo)
+    assert len(first) == 64 and provenance.git_revision(repo)["code_sha256"] == first
+    # not code, ignored, or a commit of the same content: the same hash
+    (repo / "notes.json").write_text('{"a": 1}')
+    (repo / "runs").mkdir()
+    (repo / "runs" / "scratch.py").write_text("y = 0\n")
+    git("add", "notes.json")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "d")
+    assert provenance.code_sha256(repo) == first
+    # an edit, an untracked module, a deleted module: each a new hash
+    (repo / "pkg" / "code.py").write_text("x = 2\n")
+    edited = provenance.code_sha256(repo)
+    (repo / "pkg" / "new.py").write_text("")
+    added = provenance.code_sha256(repo)
+    (repo / "pkg" / "new.py").unlink()
+    assert provenance.code_sha256(repo) == edited
+    (repo / "pkg" / "code.py").unlink()
+    assert len({first, edited, added, provenance.code_sha256(repo)}) == 4
+    (tmp_path / "plain").mkdir()
+    assert provenance.code_sha256(tmp_path / "plain") is None
+
+
+def test_an_attempt_whose_code_changed_while_it_ran_is_recorded_and_marked() -> None:
+    from ilad_bench.harness import provenance
+
+    def git(rev: str, code: str | None) -> dict:
+        return {"revision": rev * 40, "dirty": True, "code_sha256": code}
+
+    started = provenance.with_attempts({"git": git("a", "1"), "versions": {}, "machine": {}}, None, None)
+    assert provenance.note_code_change(started, git("a", "1")) is None  # same code: nothing to add
+    assert provenance.note_code_change(started, git("a", None)) is None  # unknown at the end: no claim
+    edited = provenance.note_code_change(started, git("a", "2"))
+    assert edited["attempts"][0]["git_at_end"] == git("a", "2") and edited["git"] == started["git"]
+    assert "git_at_end" not in started["attempts"][0]  # the input is left as it was
+    assert provenance.revisions(edited) == ["a" * 10 + "+dirty", "a" * 10 + "+dirty" + provenance.EDITED_MARK]
+    resumed = provenance.with_attempts({"git": git("b", "3"), "versions": {}, "machine": {}}, edited, 50)
+    assert provenance.note_code_change(resumed, git("b", "3")) is None  # the resume's own start counts
+    assert provenance.revisions(resumed) == ["a" * 10 + "+dirty", "a" * 10 + "+dirty+edited-mid-run", "b" * 10 + "+dirty"]
+    with pytest.raises(ValueError, match="attempts"):
+        provenance.note_code_change({"git": git("a", "1")}, git("a", "2"))
+
+
 def test_attempts_keep_each_resume_and_revisions_list_them_in_order() -> None:
     from ilad_bench.harness import provenance
 

@@ -115,6 +115,34 @@ def test_run_folder_layout_and_finished_jobs_are_skipped(tmp_path: Path, capsys:
     assert not (rd / "failed.json").exists() and (rd / "log.txt").read_bytes() == log_before
 
 
+def test_a_code_edit_while_a_job_runs_is_recorded_in_its_provenance(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                   capsys: pytest.CaptureFixture) -> None:
+    from ilad_bench.harness import provenance
+
+    real, calls = provenance.git_revision, []
+
+    def git_revision(root: Path = provenance.REPO_ROOT) -> dict:  # the checkout as is, its code hash scripted
+        calls.append(root)
+        return {**real(root), "code_sha256": code[min(len(calls), len(code)) - 1]}
+
+    monkeypatch.setattr(provenance, "git_revision", git_revision)
+    code = ["1" * 64]  # the same source at the job's start and end
+    assert run_cmd.main(_run_args(tmp_path / "same", "method.toy.iterations=2")) == 0
+    prov = read_json(tmp_path / "same" / "toy" / "bottle" / "seed0" / "provenance.json")
+    assert len(calls) == 2 and prov["git"]["code_sha256"] == "1" * 64 and "git_at_end" not in prov["attempts"][-1]
+    calls.clear()
+    code = ["1" * 64, "2" * 64]  # edited between the start and the end
+    capsys.readouterr()
+    assert run_cmd.main(_run_args(tmp_path / "edited", "method.toy.iterations=2")) == 0
+    rd = tmp_path / "edited" / "toy" / "bottle" / "seed0"
+    prov = read_json(rd / "provenance.json")
+    assert prov["git"]["code_sha256"] == "1" * 64 and prov["attempts"][-1]["git_at_end"]["code_sha256"] == "2" * 64
+    assert provenance.revisions(prov)[-1].endswith(provenance.EDITED_MARK)
+    assert "Python source changed while this attempt ran" in capsys.readouterr().err
+    assert "Python source changed" in (rd / "log.txt").read_text()
+    assert (rd / "eval_test.json").is_file()  # the result is still written, its record says what happened
+
+
 def test_a_method_without_demos_is_not_hashed_by_the_demo_settings(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     import json
 

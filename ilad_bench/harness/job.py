@@ -666,7 +666,8 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
     if previous is not None and demos_id is not None:
         _check_same_demos(run_dir, previous, demos_id)
     current = provenance.collect(job.method, spec, assets=tasks["asset_hashes"], demos=demos_id)
-    atomic_write_json(run_dir / "provenance.json", provenance.with_attempts(current, previous, resume_it))
+    prov = provenance.with_attempts(current, previous, resume_it)
+    atomic_write_json(run_dir / "provenance.json", prov)
     elapsed_before = 0.0 if found is None else float(found[2].get("elapsed_s", 0.0))
     curve_before = 0.0 if found is None else float(found[2].get("curve_s", 0.0))  # 0 in checkpoints before it
     # checkpoint c = c iterations done: rows of iterations >= c came from a killed attempt and
@@ -755,6 +756,13 @@ def _run_job_locked(job: Job, resolved: tuple[MethodSpec, Any, str, Path]) -> di
             "config_hash": config_hash,
             **res,
         }
+        # modules import lazily: an edit of the suite's code while the job ran reaches what
+        # imported after it; the attempt's record says so (its revision marked in the leaderboard)
+        edited = provenance.note_code_change(prov, provenance.git_revision())
+        if edited is not None:
+            atomic_write_json(run_dir / "provenance.json", edited)
+            logger.info("warning: the suite's Python source changed while this attempt ran (provenance.json, the last "
+                        "attempt's git_at_end): code imported after the edit ran the new version; rerun it on a fixed checkout")
         atomic_write_json(run_dir / RESULT_FILE, result)
         lifted = "" if res.get("lifted_at_end") is None else f", lifted_at_end {res['lifted_at_end']:.2f}"
         logger.info(f"done: test success_at_end {res['success_at_end']:.2f}, success_once {res['success_once']:.2f}{lifted} "

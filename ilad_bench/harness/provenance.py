@@ -48,7 +48,25 @@ def git_revision(root: Path = REPO_ROOT) -> dict[str, Any]:
         return {**unknown, "revision": rev.stdout.strip()}
     paths = [line[3:] for line in st.stdout.splitlines() if line.strip()]  # "XY path" (porcelain v1)
     return {"revision": rev.stdout.strip(), "dirty": bool(paths), "dirty_paths": paths[:DIRTY_PATHS_SHOWN],
-            "dirty_count": len(paths)}
+            "dirty_count": len(paths), "code_sha256": code_sha256(root)}
+
+
+def code_sha256(root: Path = REPO_ROOT) -> str | None:
+    """Hash of the checkout's Python source as it is on disk: every tracked or untracked,
+    not ignored `*.py` file (path and content). Independent of commits that change no code (a
+    leaderboard commit keeps it); None outside a git checkout. A job compares it at its start
+    and its end (`note_code_change`): modules are imported lazily, so an edit during a run
+    reaches the code that imports after it."""
+    try:
+        ls = subprocess.run(["git", "-C", str(root), "ls-files", "-z", "--cached", "--others", "--exclude-standard", "--", "*.py"],
+                            capture_output=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if ls.returncode != 0:
+        return None
+    names = sorted({n for n in ls.stdout.decode("utf-8", "surrogateescape").split("\0") if n})
+    # a tracked file deleted on disk is a change too: it hashes as absent
+    return hash_json([(n, sha256_file(root / n) if (root / n).is_file() else None) for n in names])
 
 
 def plugin_distribution(ref: str, spec: MethodSpec) -> dict[str, Any]:
@@ -150,13 +168,34 @@ def with_attempts(current: dict[str, Any], previous: dict[str, Any] | None, from
     return {**current, "attempts": [*earlier, this]}
 
 
+def note_code_change(prov: dict[str, Any], now: dict[str, Any]) -> dict[str, Any] | None:
+    """`prov` (a job's provenance.json as `with_attempts` wrote it, its last attempt the one
+    running) with that attempt's `git_at_end` set to `now` (`git_revision()` at the attempt's end)
+    when the suite's Python source changed while the attempt ran (`code_sha256` differs), else
+    None (unchanged, or a hash unknown at either end). Such an attempt may have run two versions
+    of the code."""
+    attempts = prov.get("attempts") or []
+    if not attempts:
+        raise ValueError("note_code_change needs the provenance with_attempts wrote (no attempts)")
+    before, after = (attempts[-1].get("git") or {}).get("code_sha256"), now.get("code_sha256")
+    if before is None or after is None or before == after:
+        return None
+    return {**prov, "attempts": [*attempts[:-1], {**attempts[-1], "git_at_end": now}]}
+
+
+#: Marks the revision an attempt ended with when its code changed while it ran (`note_code_change`).
+EDITED_MARK = "+edited-mid-run"
+
+
 def revisions(prov: dict[str, Any]) -> list[str]:
     """The git revisions (first 10 characters, "+dirty" when the tree was) a run was trained and
-    evaluated with, in attempt order without repeats: its attempts', else its one git record."""
-    records = [a.get("git") or {} for a in prov.get("attempts") or []] or [prov.get("git") or {}]
+    evaluated with, in attempt order without repeats: its attempts', else its one git record. An
+    attempt whose Python source changed while it ran adds its end record's, marked `EDITED_MARK`."""
+    records = [r for a in prov.get("attempts") or [] for r in ((a.get("git") or {}, ""), (a.get("git_at_end"), EDITED_MARK))
+               if r[0] is not None] or [(prov.get("git") or {}, "")]
     out: list[str] = []
-    for g in records:
-        rev = (g.get("revision") or "?")[:10] + ("+dirty" if g.get("dirty") else "")
+    for g, mark in records:
+        rev = (g.get("revision") or "?")[:10] + ("+dirty" if g.get("dirty") else "") + mark
         if rev not in out:
             out.append(rev)
     return out
